@@ -4,11 +4,13 @@ library and map every `CcmError` to one line on stderr and exit status 2, in
 
 from __future__ import annotations
 
+import json
 import sys
+from pathlib import Path
 
 import click
 
-from ccm_cli import __version__
+from ccm_cli import __version__, formats, pipeline, runner
 from ccm_cli.commands import check as check_cmd
 from ccm_cli.commands import imports as import_cmd
 from ccm_cli.errors import CcmError
@@ -19,6 +21,104 @@ from ccm_cli.errors import CcmError
 def cli():
     """Deform and check 2D character rigs: LBS, PSD, DQS and the control
     cluster method (CCM), frame by frame."""
+
+
+def _warn(message: str) -> None:
+    click.echo(f"ccm: warning: {message}", err=True)
+
+
+def _size(value: int) -> int:
+    if not 16 <= value <= 8192:
+        raise click.BadParameter("expected a PNG size from 16 to 8192 pixels")
+    return value
+
+
+@cli.command()
+@click.argument("rig", type=click.Path(dir_okay=False))
+@click.argument("anim", type=click.Path(dir_okay=False))
+@click.option("-o", "--out", default="ccm-out", show_default=True, help="Output folder.")
+@click.option(
+    "--method",
+    "spec",
+    default="ccm",
+    show_default=True,
+    help="Method spec: lbs, psd, dqs or ccm, with settings such as ccm:tension=0.5.",
+)
+@click.option(
+    "--format",
+    "fmt",
+    default="svg,png,csv",
+    show_default=True,
+    help="Outputs, any of svg, png, csv, npy.",
+)
+@click.option(
+    "--frames", default=None, help="Frames A:B to write (A <= n < B); either side optional."
+)
+@click.option(
+    "--size", default=512, show_default=True, type=int, help="PNG size (longer side, px)."
+)
+def deform(rig, anim, out, spec, fmt, frames, size):
+    """Deform RIG by the animation ANIM with one method and write its frames.
+
+    Writes OUT/<label>/frame_NNNNN.svg|png|csv (and vertices.npy), where the
+    label is the method spec with ':' as '_' and '=' as '-'.
+    """
+    specs = pipeline.parse_specs([spec])
+    formats_ = runner.parse_formats(fmt)
+    size = _size(size)
+    job = runner.Job(rig, anim, specs, warn=_warn)
+    frame_range = runner.parse_frames(frames, job.count)
+    out = Path(out)
+    runner.check_outputs_apart(out, [s.label for s in specs], [rig, anim])
+    show = runner.show_progress()
+    views = job.scan(show=show)
+    folders = runner.write_frames(job, out, views, formats_, frame_range, size=size, show=show)
+    start, stop = frame_range
+    click.echo(f"ccm: wrote frames {start} to {stop - 1} of {spec} to {folders[0]}", err=True)
+
+
+@cli.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+def validate(files):
+    """Check rig and animation FILES, reporting every problem found.
+
+    A file is told a rig or an animation by its "format" field. An animation
+    given after a rig is also checked against that rig's bones.
+    """
+    problems = 0
+    rig = None
+    for path in files:
+        errors = formats.check_file(path)
+        if not errors:
+            kind = _kind(path)
+            if kind == "rig":
+                rig = formats.load_rig(path)
+            elif kind == "anim" and rig is not None:
+                errors = formats.check_anim(path, rig)
+        for err in errors:
+            click.echo(f"ccm: {err}", err=True)
+        problems += len(errors)
+        if not errors:
+            click.echo(f"{path}: ok")
+    if problems:
+        raise click.exceptions.Exit(2)
+
+
+def _kind(path) -> str | None:
+    try:
+        with open(path, "rb") as fh:
+            fmt = json.load(fh).get("format")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return {formats.RIG_FORMAT: "rig", formats.ANIM_FORMAT: "anim"}.get(fmt)
+
+
+@cli.command()
+@click.argument("kind", type=click.Choice(["rig", "anim"]))
+def schema(kind):
+    """Print the JSON Schema of the rig or animation format."""
+    data = formats.rig_schema() if kind == "rig" else formats.anim_schema()
+    click.echo(json.dumps(data, indent=2))
 
 
 cli.add_command(check_cmd.command)

@@ -1,0 +1,83 @@
+"""Deformation methods behind one registry.
+
+Every method is built once for a rig and its settings, then maps a chunk of
+frames to positions of shape ``(F, n, 2)`` for every vertex (`layout.py` order).
+A new method is one module with a `Method` subclass and one `register` line.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+
+from ccm_cli import transforms
+from ccm_cli.model import RigData
+from ccm_cli.skeleton import Poses
+
+#: Setting name -> the type its value parses to on the command line.
+SETTING_TYPES = {
+    "tension": float,
+    "parameterization": str,
+    "free_parameter": str,
+    "detail": bool,
+    "rbf_width": float,
+    "rbf_regularization": float,
+}
+
+
+class Chunk:
+    """A batch of frames: their poses, world matrices and the skinning
+    matrices ``W_j B_j^-1``; LBS positions computed once and shared."""
+
+    def __init__(self, rig: RigData, poses: Poses, frames: np.ndarray):
+        self.rig = rig
+        self.poses = poses
+        self.frames = frames
+        self.world = rig.skeleton.world(poses)
+        self.skin = transforms.matmul(self.world, rig.bind_inv)
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    @cached_property
+    def lbs(self) -> np.ndarray:
+        from ccm_cli.methods.lbs import skin_points
+
+        return skin_points(self.rig.weights, self.rig.rest, self.skin)
+
+
+class Method:
+    """Base class: a deformation method built for one rig and settings."""
+
+    #: registry name
+    name: str = ""
+    #: rig settings this method reads (and accepts as overrides)
+    settings_keys: tuple = ()
+
+    def __init__(self, rig: RigData, settings: dict):
+        self.rig = rig
+        self.settings = settings
+        self.warnings: list[str] = []
+
+    def check(self, chunk: Chunk) -> None:
+        """Raise `InputError` when a frame of the chunk breaks a precondition."""
+
+    def evaluate(self, chunk: Chunk) -> np.ndarray:
+        """Positions of every vertex, (F, n, 2)."""
+        raise NotImplementedError
+
+
+REGISTRY: dict[str, type[Method]] = {}
+
+
+def register(cls: type[Method]) -> type[Method]:
+    REGISTRY[cls.name] = cls
+    return cls
+
+
+def _load() -> None:
+    from ccm_cli.methods import ccm, dqs, lbs, psd  # noqa: F401
+
+
+_load()

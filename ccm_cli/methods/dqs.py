@@ -1,0 +1,1 @@
+from ccm_cli.methods import Method, register  # noqa: F401

@@ -1,0 +1,639 @@
+"""SVG and PNG frames of a deformed rig.
+
+A frame shows every part's outline (filled, by its ``triangles`` when it has
+them, and stroked), the bones as head-to-tail segments with a dot at the head,
+and the outline vertices by role (`layout.CLUSTER` filled squares, `layout.FREE`
+hollow circles, `layout.RIGID` small dots; interior vertices are not marked).
+Rig coordinates are y-up; both outputs map a method's view box (SPEC §5: one
+box for every frame of a method) into the image with one uniform scale, the box
+centred, so the SVG and the PNG show the same picture at the same place.
+
+The SVG is written as text, coordinates in pixels (``viewBox="0 0 W H"``, y
+down) with ``%.3f``, so ``ccm check`` can compare its geometry numerically. The
+PNG is drawn by matplotlib's Agg into one figure per renderer whose artists are
+built once and only get new data per frame; it is drawn under matplotlib's
+built-in default style (never the user's matplotlibrc) and encoded here
+(`encode_png`) without metadata, so equal inputs give equal bytes.
+
+Sizes (stroke widths, markers, the title's font) are in pixels for a 512 px
+image and scale with the image. `_FrameArtists` draws one frame into any
+matplotlib figure or axes through a given transform, which is what a
+side-by-side grid or an overlay of several methods needs.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path as FilePath
+from xml.sax.saxutils import escape
+
+import matplotlib
+import numpy as np
+from matplotlib.artist import Artist
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import PathCollection
+from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
+from matplotlib.path import Path
+from matplotlib.text import Text
+from matplotlib.transforms import Affine2D, IdentityTransform, Transform
+
+from .layout import CLUSTER, FREE, RIGID, PartLayout
+
+__all__ = ["STYLE", "FrameRenderer", "Style", "view_box"]
+
+#: Image size the style's pixel sizes are given for.
+REFERENCE_SIZE = 512
+#: Agg resolution; sizes are converted from pixels to points through it.
+DPI = 100
+#: Decimals of SVG coordinates (pixels).
+SVG_DECIMALS = 3
+#: zlib level of PNG frames (6: zlib's default; 1 is ~2x faster, ~25% larger).
+PNG_COMPRESSION = 6
+#: A view box side never falls below this fraction of its larger side.
+MIN_ASPECT = 1e-3
+
+
+@dataclass(frozen=True)
+class Style:
+    """Colours and sizes of a frame; sizes in pixels of a `REFERENCE_SIZE` image."""
+
+    background: str = "#ffffff"
+    fills: tuple[str, ...] = (
+        "#d6e4f0",
+        "#f3dfc8",
+        "#d8ebd2",
+        "#e6dbef",
+        "#efe8c4",
+        "#f1d4da",
+        "#d2eaea",
+        "#e4ddd3",
+    )
+    outline: str = "#34495e"
+    outline_width: float = 1.5
+    bone: str = "#7b5e3b"
+    bone_width: float = 1.25
+    bone_head: float = 5.0  # diameter
+    cluster: str = "#d62728"
+    cluster_side: float = 6.0
+    free: str = "#1f77b4"
+    free_diameter: float = 6.0
+    free_width: float = 1.1
+    rigid: str = "#34495e"
+    rigid_diameter: float = 2.5
+    text: str = "#222222"
+    font_size: float = 12.0
+    text_pad: float = 6.0
+
+    def scaled(self, factor: float) -> Style:
+        """The same style with every size multiplied by ``factor``."""
+        sizes = (
+            "outline_width bone_width bone_head cluster_side free_diameter free_width "
+            "rigid_diameter font_size text_pad"
+        ).split()
+        return replace(self, **{name: getattr(self, name) * factor for name in sizes})
+
+
+STYLE = Style()
+
+
+def view_box(
+    points_min: np.ndarray, points_max: np.ndarray, *, margin: float = 0.05
+) -> tuple[float, float, float, float]:
+    """The view box of a frame sequence.
+
+    Parameters
+    ----------
+    points_min, points_max : (..., 2) float
+        Lower and upper bounds of everything drawn (vertices and bone segments),
+        e.g. one row per frame; they are reduced over all leading axes.
+    margin : float
+        Padding on every side, as a fraction of the larger side.
+
+    Returns
+    -------
+    (xmin, ymin, xmax, ymax) : floats
+        Never zero-size: a single point gets a unit box, and neither side falls
+        below `MIN_ASPECT` of the larger one.
+    """
+    lo = np.min(np.asarray(points_min, dtype=np.float64).reshape(-1, 2), axis=0)
+    hi = np.max(np.asarray(points_max, dtype=np.float64).reshape(-1, 2), axis=0)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"view box bounds must be finite, got {lo} .. {hi}")
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    return _padded(lo, hi, margin)
+
+
+def _padded(lo: np.ndarray, hi: np.ndarray, margin: float) -> tuple[float, float, float, float]:
+    extent = hi - lo
+    larger = float(extent.max())
+    if not larger > 0.0:
+        larger = 1.0
+        extent = np.ones(2)
+    centre = (lo + hi) / 2.0
+    half = np.maximum(extent / 2.0 + margin * larger, MIN_ASPECT * larger / 2.0)
+    return (
+        float(centre[0] - half[0]),
+        float(centre[1] - half[1]),
+        float(centre[0] + half[0]),
+        float(centre[1] + half[1]),
+    )
+
+
+def image_size(view: Sequence[float], size: int) -> tuple[int, int]:
+    """``(width, height)`` in pixels: the longer side ``size``, the other by aspect."""
+    width, height = view[2] - view[0], view[3] - view[1]
+    short = int(np.floor(size * min(width, height) / max(width, height) + 0.5))
+    short = max(1, short)
+    return (size, short) if width >= height else (short, size)
+
+
+def frame_box(view: Sequence[float], width: int, height: int) -> tuple[float, float, float, float]:
+    """The view box widened on one axis to the image's aspect ratio, centred.
+
+    Mapping this box onto the ``width x height`` image uses one scale on both
+    axes, so the rig is never stretched by the rounding of the image size.
+    """
+    xmin, ymin, xmax, ymax = (float(v) for v in view)
+    scale = min(width / (xmax - xmin), height / (ymax - ymin))  # pixels per rig unit
+    cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
+    hx, hy = width / scale / 2.0, height / scale / 2.0
+    return (cx - hx, cy - hy, cx + hx, cy + hy)
+
+
+def _checked_view(view: Sequence[float]) -> tuple[float, float, float, float]:
+    v = np.asarray(view, dtype=np.float64)
+    if v.shape != (4,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"view must be 4 finite numbers (xmin, ymin, xmax, ymax), got {view!r}")
+    lo, hi = np.minimum(v[:2], v[2:]), np.maximum(v[:2], v[2:])
+    if np.all(hi - lo >= MIN_ASPECT * (hi - lo).max()) and (hi - lo).max() > 0:
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    return _padded(lo, hi, 0.0)
+
+
+# ---------------------------------------------------------------------------
+# Per-frame geometry shared by both outputs
+
+
+class _Geometry:
+    """Index arrays into the flat vertex array, computed once per rig."""
+
+    def __init__(self, parts: Sequence[PartLayout], kinds: np.ndarray):
+        self.parts = tuple(parts)
+        kinds = np.asarray(kinds)
+        outline = np.zeros(len(kinds), dtype=bool)
+        for part in self.parts:
+            outline[part.outline] = True
+        self.rigid = np.flatnonzero(outline & (kinds == RIGID))
+        self.free = np.flatnonzero(outline & (kinds == FREE))
+        self.cluster = np.flatnonzero(outline & (kinds == CLUSTER))
+        self.rings = [np.arange(p.outline.start, p.outline.stop) for p in self.parts]
+        self.triangles = [
+            None if len(p.triangles) == 0 else np.asarray(p.triangles, dtype=np.int64) + p.start
+            for p in self.parts
+        ]
+
+    def oriented_triangles(self, vertices: np.ndarray, i: int) -> np.ndarray:
+        """Part ``i``'s triangles, each turned counter-clockwise at ``vertices``.
+
+        Filled as one path under the non-zero rule, consistently oriented
+        triangles give their union with no seams between neighbours, and a
+        triangle that the deformation turned over is still filled.
+        """
+        tri = self.triangles[i]
+        a, b, c = vertices[tri[:, 0]], vertices[tri[:, 1]], vertices[tri[:, 2]]
+        cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+        flip = cross < 0
+        out = tri.copy()
+        out[flip, 1], out[flip, 2] = tri[flip, 2], tri[flip, 1]
+        return out
+
+
+def _ring_path(points: np.ndarray) -> Path:
+    if len(points) == 0:
+        return Path(np.zeros((0, 2)))
+    verts = np.concatenate([points, points[:1]])
+    codes = np.full(len(verts), Path.LINETO, dtype=Path.code_type)
+    codes[0], codes[-1] = Path.MOVETO, Path.CLOSEPOLY
+    return Path(verts, codes)
+
+
+_TRIANGLE_CODES = np.array([Path.MOVETO, Path.LINETO, Path.LINETO, Path.CLOSEPOLY], Path.code_type)
+
+
+def _triangles_path(vertices: np.ndarray, triangles: np.ndarray) -> Path:
+    verts = vertices[triangles[:, [0, 1, 2, 0]]].reshape(-1, 2)
+    return Path(verts, np.tile(_TRIANGLE_CODES, len(triangles)))
+
+
+def _segments_path(bones: np.ndarray) -> Path:
+    verts = bones.reshape(-1, 2)
+    codes = np.tile(np.array([Path.MOVETO, Path.LINETO], Path.code_type), len(bones))
+    return Path(verts, codes)
+
+
+# ---------------------------------------------------------------------------
+# PNG: matplotlib artists, built once, updated per frame
+
+# rcParams that do not change how anything is drawn and must not be touched.
+_RC_SKIP = (
+    "backend",
+    "backend_fallback",
+    "interactive",
+    "toolbar",
+    "timezone",
+    "date.epoch",
+    "docstring.hardcopy",
+    "figure.max_open_warning",
+    "figure.raise_window",
+    "savefig.directory",
+    "tk.",
+    "webagg.",
+)
+#: matplotlib's built-in defaults (not the user's matplotlibrc) plus ours.
+_RC = {k: v for k, v in matplotlib.rcParamsDefault.items() if not k.startswith(_RC_SKIP)}
+_RC.update({"path.simplify": False, "path.snap": False, "text.usetex": False})
+
+_FONT = FilePath(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"
+_SQUARE = Path.unit_rectangle().transformed(Affine2D().translate(-0.5, -0.5))
+_CIRCLE = Path.unit_circle()
+
+
+def _points(pixels: float, dpi: float) -> float:
+    return pixels * 72.0 / dpi
+
+
+class _FrameArtists:
+    """The artists of one frame, in rig coordinates, in a figure or an axes.
+
+    Parameters
+    ----------
+    container : Figure or Axes
+        Receives the artists (``add_artist``).
+    geometry : _Geometry
+    transform : Transform
+        Rig coordinates to display pixels.
+    style : Style
+        Already scaled to the panel's size.
+    dpi : float
+        The figure's resolution (sizes are converted from pixels to points).
+    """
+
+    def __init__(self, container, geometry: _Geometry, transform: Transform, style: Style, dpi):
+        self.geometry = geometry
+        n_parts = len(geometry.parts)
+        fills = [style.fills[i % len(style.fills)] for i in range(n_parts)]
+        empty = [Path(np.zeros((0, 2)))] * n_parts
+
+        def paths(**kwargs) -> PathCollection:
+            return PathCollection(empty, transform=transform, snap=False, **kwargs)
+
+        def markers(path: Path, scale_px: float, **kwargs) -> PathCollection:
+            return PathCollection(
+                [path],
+                sizes=[_points(scale_px, dpi) ** 2],
+                offsets=np.zeros((0, 2)),
+                offset_transform=transform,
+                transform=IdentityTransform(),
+                snap=False,
+                **kwargs,
+            )
+
+        self.fill = paths(facecolors=fills, edgecolors="none", linewidths=0.0)
+        self.outline = paths(
+            facecolors="none",
+            edgecolors=style.outline,
+            linewidths=_points(style.outline_width, dpi),
+            joinstyle="round",
+        )
+        self.bones = paths(
+            facecolors="none",
+            edgecolors=style.bone,
+            linewidths=_points(style.bone_width, dpi),
+            capstyle="round",
+        )
+        self.bone_heads = markers(
+            _CIRCLE, style.bone_head / 2, facecolors=style.bone, edgecolors="none"
+        )
+        self.rigid = markers(
+            _CIRCLE, style.rigid_diameter / 2, facecolors=style.rigid, edgecolors="none"
+        )
+        # The circle's stroke is centred on its radius: the outer diameter is as styled.
+        self.free = markers(
+            _CIRCLE,
+            (style.free_diameter - style.free_width) / 2,
+            facecolors=style.background,
+            edgecolors=style.free,
+            linewidths=_points(style.free_width, dpi),
+        )
+        self.cluster = markers(
+            _SQUARE, style.cluster_side, facecolors=style.cluster, edgecolors="none"
+        )
+        self.artists: list[Artist] = [
+            self.fill,
+            self.outline,
+            self.bones,
+            self.bone_heads,
+            self.rigid,
+            self.free,
+            self.cluster,
+        ]
+        for zorder, artist in enumerate(self.artists, start=1):
+            artist.set_zorder(zorder)
+            container.add_artist(artist)
+
+    def update(self, vertices: np.ndarray, bones: np.ndarray) -> None:
+        g = self.geometry
+        fills, rings = [], []
+        for i, ring in enumerate(g.rings):
+            outline = _ring_path(vertices[ring])
+            rings.append(outline)
+            if g.triangles[i] is None:
+                fills.append(outline)
+            else:
+                fills.append(_triangles_path(vertices, g.oriented_triangles(vertices, i)))
+        self.fill.set_paths(fills)
+        self.outline.set_paths(rings)
+        self.bones.set_paths([_segments_path(bones)])
+        self.bone_heads.set_offsets(bones[:, 0])
+        self.rigid.set_offsets(vertices[g.rigid])
+        self.free.set_offsets(vertices[g.free])
+        self.cluster.set_offsets(vertices[g.cluster])
+
+
+# ---------------------------------------------------------------------------
+# The renderer
+
+
+def _title_text(title: str | None, frame: int | None) -> str | None:
+    if title is None:
+        return None
+    return title if frame is None else f"{title}, frame {frame}"
+
+
+def _fmt(values: np.ndarray) -> list[str]:
+    # Rounding first turns -0.0004 into -0.0, and adding 0.0 turns -0.0 into 0.0.
+    rounded = np.round(values, SVG_DECIMALS) + 0.0
+    fmt = f"%.{SVG_DECIMALS}f"
+    return [fmt % v for v in rounded.tolist()]
+
+
+class FrameRenderer:
+    """Draws frames of one rig into one view box, as SVG or PNG bytes.
+
+    Create one per method and worker and reuse it for every frame: the PNG
+    figure is built on the first `png` call and only updated afterwards.
+
+    Parameters
+    ----------
+    parts : sequence of PartLayout
+    kinds : (n,) int
+        `layout.RIGID`, `FREE`, `CLUSTER` or `INTERIOR` per vertex.
+    view : (xmin, ymin, xmax, ymax)
+        Rig coordinates shown; see `view_box`.
+    size : int
+        The image's longer side in pixels.
+    title : str, optional
+        Written in the top-left corner, followed by the frame number.
+    """
+
+    def __init__(
+        self,
+        parts: Sequence[PartLayout],
+        kinds: np.ndarray,
+        view: tuple[float, float, float, float],
+        *,
+        size: int = 512,
+        title: str | None = None,
+        style: Style = STYLE,
+    ):
+        if int(size) < 1:
+            raise ValueError(f"size must be a positive number of pixels, got {size}")
+        self._args = (tuple(parts), np.asarray(kinds), tuple(view))
+        self._kwargs = {"size": int(size), "title": title, "style": style}
+        self.parts = tuple(parts)
+        self.kinds = np.asarray(kinds)
+        self.view = _checked_view(view)
+        self.size = int(size)
+        self.title = title
+        self.width, self.height = image_size(self.view, self.size)
+        self.box = frame_box(self.view, self.width, self.height)
+        self.scale = self.width / (self.box[2] - self.box[0])  # pixels per rig unit
+        self.style = style.scaled(self.size / REFERENCE_SIZE)
+        self._geometry = _Geometry(self.parts, self.kinds)
+        self._canvas: FigureCanvasAgg | None = None
+
+    def __reduce__(self):
+        return (_rebuild, (self._args, self._kwargs))
+
+    # -- coordinates
+
+    def to_pixels(self, points: np.ndarray) -> np.ndarray:
+        """Rig coordinates ``(..., 2)`` to image pixels ``(..., 2)``, y down."""
+        points = np.asarray(points, dtype=np.float64)
+        out = np.empty_like(points)
+        out[..., 0] = (points[..., 0] - self.box[0]) * self.scale
+        out[..., 1] = (self.box[3] - points[..., 1]) * self.scale
+        return out
+
+    def _rig_to_display(self) -> Affine2D:
+        # Agg's display space is pixels with y up.
+        return Affine2D().translate(-self.box[0], -self.box[1]).scale(self.scale)
+
+    # -- SVG
+
+    def svg(self, vertices: np.ndarray, bones: np.ndarray, *, frame: int | None = None) -> bytes:
+        """The frame as SVG bytes (UTF-8).
+
+        Parameters
+        ----------
+        vertices : (n, 2) float
+        bones : (B, 2, 2) float
+            Head and tail per bone.
+        """
+        vertices, bones = self._checked(vertices, bones)
+        g, st = self._geometry, self.style
+        px = self.to_pixels(vertices)
+        xs, ys = _fmt(px[:, 0]), _fmt(px[:, 1])
+        pairs = [f"{x} {y}" for x, y in zip(xs, ys, strict=True)]
+        w, h = self.width, self.height
+        out = [
+            '<?xml version="1.0" encoding="UTF-8"?>\n',
+            f'<svg xmlns="http://www.w3.org/2000/svg" version="1.1" width="{w}" height="{h}" '
+            f'viewBox="0 0 {w} {h}">\n',
+            f'<rect class="background" x="0" y="0" width="{w}" height="{h}" '
+            f'fill="{st.background}"/>\n',
+            '<g class="fill" stroke="none" fill-rule="nonzero">\n',
+        ]
+        names = [escape(p.name, {'"': "&quot;"}) for p in g.parts]
+        rings = ["M" + "L".join(pairs[i] for i in ring.tolist()) + "Z" for ring in g.rings]
+        for i, ring_d in enumerate(rings):
+            if not ring_d[1:-1]:
+                continue
+            colour = st.fills[i % len(st.fills)]
+            if g.triangles[i] is None:
+                d = ring_d
+            else:
+                d = "".join(
+                    f"M{pairs[a]}L{pairs[b]}L{pairs[c]}Z"
+                    for a, b, c in g.oriented_triangles(vertices, i).tolist()
+                )
+            out.append(f'<path data-part="{names[i]}" fill="{colour}" d="{d}"/>\n')
+        out.append(
+            f'</g>\n<g class="outline" fill="none" stroke="{st.outline}" '
+            f'stroke-width="{st.outline_width:.4g}" stroke-linejoin="round">\n'
+        )
+        for name, ring_d in zip(names, rings, strict=True):
+            if ring_d[1:-1]:
+                out.append(f'<path data-part="{name}" d="{ring_d}"/>\n')
+        out.append(
+            f'</g>\n<g class="bones" stroke="{st.bone}" stroke-width="{st.bone_width:.4g}" '
+            f'stroke-linecap="round">\n'
+        )
+        bone_px = self.to_pixels(bones).reshape(-1, 4)
+        bx = [_fmt(bone_px[:, k]) for k in range(4)]
+        out.extend(
+            f'<line x1="{x1}" y1="{y1}" x2="{x2}" y2="{y2}"/>\n'
+            for x1, y1, x2, y2 in zip(*bx, strict=True)
+        )
+        out.append("</g>\n")
+        out.append(self._svg_circles("bone-heads", bx[0], bx[1], st.bone_head / 2, st.bone, None))
+        out.append(
+            self._svg_circles("rigid", xs, ys, st.rigid_diameter / 2, st.rigid, None, g.rigid)
+        )
+        out.append(
+            self._svg_circles(
+                "free", xs, ys, (st.free_diameter - st.free_width) / 2, st.background, st.free, g.free
+            )
+        )
+        half = st.cluster_side / 2
+        cx, cy = _fmt(px[g.cluster, 0] - half), _fmt(px[g.cluster, 1] - half)
+        side = f"{st.cluster_side:.4g}"
+        out.append(f'<g class="cluster" fill="{st.cluster}" stroke="none">\n')
+        out.extend(
+            f'<rect x="{x}" y="{y}" width="{side}" height="{side}"/>\n'
+            for x, y in zip(cx, cy, strict=True)
+        )
+        out.append("</g>\n")
+        text = _title_text(self.title, frame)
+        if text is not None:
+            out.append(
+                f'<text x="{st.text_pad:.4g}" y="{st.text_pad + st.font_size * 0.8:.4g}" '
+                f'font-family="DejaVu Sans, Verdana, sans-serif" '
+                f'font-size="{st.font_size:.4g}" fill="{st.text}">{escape(text)}</text>\n'
+            )
+        out.append("</svg>\n")
+        return "".join(out).encode("utf-8")
+
+    def _svg_circles(self, cls, xs, ys, radius, fill, stroke, index=None) -> str:
+        if stroke is None:
+            paint = f'fill="{fill}" stroke="none"'
+        else:
+            paint = f'fill="{fill}" stroke="{stroke}" stroke-width="{self.style.free_width:.4g}"'
+        if index is not None:
+            xs, ys = [xs[i] for i in index.tolist()], [ys[i] for i in index.tolist()]
+        r = f"{radius:.4g}"
+        body = "".join(
+            f'<circle cx="{x}" cy="{y}" r="{r}"/>\n' for x, y in zip(xs, ys, strict=True)
+        )
+        return f'<g class="{cls}" {paint}>\n{body}</g>\n'
+
+    # -- PNG
+
+    def png(self, vertices: np.ndarray, bones: np.ndarray, *, frame: int | None = None) -> bytes:
+        """The frame as PNG bytes (8-bit RGB, ``width x height``, no metadata).
+
+        Parameters
+        ----------
+        vertices : (n, 2) float
+        bones : (B, 2, 2) float
+            Head and tail per bone.
+        """
+        vertices, bones = self._checked(vertices, bones)
+        with matplotlib.rc_context(_RC):
+            if self._canvas is None:
+                self._build_figure()
+            self._artists.update(vertices, bones)
+            text = _title_text(self.title, frame)
+            if text is not None:
+                self._title.set_text(text)
+            self._canvas.draw()
+        return encode_png(np.asarray(self._canvas.buffer_rgba())[..., :3])
+
+    def _build_figure(self) -> None:
+        st = self.style
+        figure = Figure(figsize=_inches(self.width, self.height), dpi=DPI, facecolor=st.background)
+        self._canvas = FigureCanvasAgg(figure)
+        if self._canvas.get_width_height() != (self.width, self.height):  # pragma: no cover
+            raise AssertionError(f"Agg canvas {self._canvas.get_width_height()}")
+        self._artists = _FrameArtists(
+            figure, self._geometry, self._rig_to_display(), self.style, DPI
+        )
+        self._title = Text(
+            st.text_pad,
+            self.height - (st.text_pad + st.font_size * 0.8),
+            "",
+            color=st.text,
+            fontproperties=FontProperties(fname=_FONT, size=_points(st.font_size, DPI)),
+            horizontalalignment="left",
+            verticalalignment="baseline",
+            transform=IdentityTransform(),
+            parse_math=False,
+            zorder=len(self._artists.artists) + 1,
+        )
+        figure.add_artist(self._title)
+
+    def _checked(self, vertices: np.ndarray, bones: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        vertices = np.asarray(vertices, dtype=np.float64)
+        bones = np.asarray(bones, dtype=np.float64).reshape(-1, 2, 2)
+        if vertices.shape != (len(self.kinds), 2):
+            raise ValueError(f"vertices: expected shape ({len(self.kinds)}, 2), got {vertices.shape}")
+        return vertices, bones
+
+
+def encode_png(rgb: np.ndarray, *, level: int = PNG_COMPRESSION) -> bytes:
+    """A PNG file of an ``(H, W, 3)`` uint8 image: 8-bit RGB, no metadata.
+
+    Written here rather than by Pillow: Pillow's adaptive row filters cost more
+    than the drawing itself, while frames (flat fills, thin lines) compress as
+    well unfiltered, and the bytes depend on nothing but the pixels and zlib.
+    """
+    height, width, _ = rgb.shape
+    raw = np.empty((height, 1 + 3 * width), dtype=np.uint8)
+    raw[:, 0] = 0  # filter type None on every row
+    raw[:, 1:] = rgb.reshape(height, -1)
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        crc = zlib.crc32(data, zlib.crc32(kind))
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"".join(
+        [
+            b"\x89PNG\r\n\x1a\n",
+            chunk(b"IHDR", header),
+            chunk(b"IDAT", zlib.compress(raw.tobytes(), level)),
+            chunk(b"IEND", b""),
+        ]
+    )
+
+
+def _inches(width: int, height: int) -> tuple[float, float]:
+    """Figure size in inches whose Agg canvas is exactly ``width x height`` pixels.
+
+    Agg truncates ``inches * dpi``; nudge up where the division lost the last bit.
+    """
+    out = []
+    for pixels in (width, height):
+        inches = pixels / DPI
+        while inches * DPI < pixels:
+            inches = float(np.nextafter(inches, np.inf))
+        out.append(inches)
+    return out[0], out[1]
+
+
+def _rebuild(args, kwargs) -> FrameRenderer:
+    return FrameRenderer(*args, **kwargs)
