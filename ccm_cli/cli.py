@@ -12,6 +12,7 @@ import click
 
 from ccm_cli import __version__, formats, pipeline, runner
 from ccm_cli.commands import check as check_cmd
+from ccm_cli.commands import compare as compare_cmd
 from ccm_cli.commands import imports as import_cmd
 from ccm_cli.errors import CcmError
 
@@ -121,6 +122,7 @@ def schema(kind):
     click.echo(json.dumps(data, indent=2))
 
 
+cli.add_command(compare_cmd.command)
 cli.add_command(check_cmd.command)
 cli.add_command(import_cmd.command)
 

@@ -604,7 +604,8 @@ def encode_png(rgb: np.ndarray, *, level: int = PNG_COMPRESSION) -> bytes:
     height, width, _ = rgb.shape
     raw = np.empty((height, 1 + 3 * width), dtype=np.uint8)
     raw[:, 0] = 0  # filter type None on every row
-    raw[:, 1:] = rgb.reshape(height, -1)
+    pixels = raw[:, 1:].reshape(height, width, 3)  # a view: the last axis is contiguous
+    pixels[...] = rgb
 
     def chunk(kind: bytes, data: bytes) -> bytes:
         crc = zlib.crc32(data, zlib.crc32(kind))

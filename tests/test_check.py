@@ -31,7 +31,7 @@ def vertex_csv(xy, parts=(("arm", 3), ("leg", 2))) -> str:
     i = 0
     for name, count in parts:
         for v in range(count):
-            rows.append(f"{name},{v},{xy[i, 0]!r},{xy[i, 1]!r}")
+            rows.append(f"{name},{v},{float(xy[i, 0])!r},{float(xy[i, 1])!r}")
             i += 1
     return "\n".join(rows) + "\n"
 
@@ -135,10 +135,11 @@ def test_tolerance_lets_tiny_moves_pass_and_tol_0_catches_them(trees, run):
     (out / "lbs" / "frame_00001.csv").write_text(vertex_csv(xy))
     assert run("check", base, out)[0] == 0
     assert run("check", base, out, "--tol", "0")[0] == 1
-    xy[0, 0] += 1e-3  # 75 * 1e-4 = 7.5e-3 of relative slack at x = 75? vertex 0 has x = 0.125
-    xy[1, 0] += 5e-3
+    xy[0, 0] += 1e-3  # at x = 0.125: within --tol 2e-3
+    xy[1, 0] += 5e-3  # at x = 75.125: needs --rtol 1e-4 (7.5e-3 of slack)
     (out / "lbs" / "frame_00001.csv").write_text(vertex_csv(xy))
     assert run("check", base, out)[0] == 1
+    assert run("check", base, out, "--tol", "2e-3")[0] == 1
     assert run("check", base, out, "--tol", "2e-3", "--rtol", "1e-4")[0] == 0
 
 
