@@ -131,7 +131,8 @@ def main(argv=None) -> None:
     """Entry point: run the CLI, turning errors into exit statuses
     (0 ok, 1 differences found by `check`, 2 bad input/usage/I-O, 130 interrupted)."""
     try:
-        cli.main(args=argv, prog_name="ccm", standalone_mode=False)
+        # Without standalone mode click returns a command's ctx.exit(code).
+        status = cli.main(args=argv, prog_name="ccm", standalone_mode=False)
     except CcmError as exc:
         click.echo(f"ccm: {exc}", err=True)
         sys.exit(exc.exit_code)
@@ -149,7 +150,7 @@ def main(argv=None) -> None:
     except OSError as exc:
         click.echo(f"ccm: {exc.filename or ''}: {exc.strerror or exc}", err=True)
         sys.exit(2)
-    sys.exit(0)
+    sys.exit(status if isinstance(status, int) else 0)
 
 
 if __name__ == "__main__":

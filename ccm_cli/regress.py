@@ -461,7 +461,7 @@ def compare_svg(baseline: bytes, output: bytes, tolerance: Tolerance) -> Compari
         worst=delta,
         unit=ABS,
         message=f"{label} {name}: {vo:.10g}, baseline {vb:.10g} (|Δ| {_fmt(delta)};"
-        f" {n_beyond} numbers beyond tolerance)",
+        f" {_count(n_beyond, 'number')} beyond tolerance)",
         location={"element": label, "attribute": name},
     )
 
@@ -509,7 +509,7 @@ def compare_table_csv(baseline: bytes, output: bytes, tolerance: Tolerance) -> C
         worst=delta,
         unit=ABS,
         message=f"{where}: {co}, baseline {cb} (|Δ| {_fmt(delta)};"
-        f" {n_beyond} cells beyond tolerance)",
+        f" {_count(n_beyond, 'cell')} beyond tolerance)",
         location={"row": r, "column": column},
     )
 
@@ -525,14 +525,19 @@ def compare_bytes(baseline: bytes, output: bytes) -> Comparison:
 
 def file_kind(rel: str, baseline: bytes | None = None, output: bytes | None = None) -> str:
     """How a file is compared: ``vertices`` (vertex CSV), ``table`` (other CSV),
-    ``npy``, ``png``, ``svg``, ``manifest`` (not compared) or ``bytes``."""
+    ``npy``, ``png``, ``svg``, ``manifest`` (not compared) or ``bytes``; ``csv``
+    for a CSV whose contents are not given."""
     name = rel.rsplit("/", 1)[-1].lower()
     if name == "manifest.json":
         return "manifest"
     suffix = name.rsplit(".", 1)[-1] if "." in name else ""
     if suffix == "csv":
+        if baseline is None and output is None:
+            return "csv"  # a file on one side only: not parsed
         heads = [
-            d.split(b"\n", 1)[0].strip().decode("utf-8", "replace") for d in (baseline, output) if d
+            d.split(b"\n", 1)[0].decode("utf-8-sig", "replace").strip()
+            for d in (baseline, output)
+            if d
         ]
         return "vertices" if VERTEX_HEADER in heads else "table"
     return suffix if suffix in ("npy", "png", "svg") else "bytes"
@@ -804,7 +809,8 @@ def write_png(path: Path, image: np.ndarray) -> None:
     from PIL import Image
 
     buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="PNG")
+    # Diff images are for eyes, not for baselines: fast compression is enough.
+    Image.fromarray(image).save(buffer, format="PNG", compress_level=1)
     write_atomic(path, buffer.getvalue())
 
 
@@ -946,6 +952,10 @@ def _max(values: np.ndarray) -> float:
 
 def _fmt(value: float) -> str:
     return f"{float(value):.3g}"
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def _clip(text: str, n: int = 60) -> str:

@@ -261,7 +261,7 @@ def test_svg_formatting_only_passes(trees, run):
     [
         (('fill="#88aadd"', 'fill="#88aade"'), "fill='#88aade'"),
         (('<circle cx="100" cy="0" r="2"/>', '<ellipse cx="100" cy="0" r="2"/>'), "<ellipse>"),
-        (("</svg>", '<circle cx="1" cy="1" r="1"/></svg>'), "8 elements, baseline 7"),
+        (("</svg>", '<circle cx="1" cy="1" r="1"/></svg>'), "7 elements, baseline 6"),
         ((">frame 1<", ">frame 2<"), "text"),
         (("L 100 12.5 Z", "L 100 12.5 L 3 4 Z"), "another form"),
     ],
@@ -387,11 +387,11 @@ def test_update_replaces_the_baseline(trees, run):
     assert "added    lbs/frame_00004.csv" in stdout
     assert "removed  lbs/frame_00003.svg" in stdout
     assert "changed  lbs/frame_00001.csv" in stdout
-    assert "1 added, 6 removed, 1 changed" in stdout
+    assert "1 added, 5 removed, 1 changed" in stdout
     assert not (base / "compare").exists()  # emptied folders go too
     code, stdout, _ = run("check", base, out)
     assert code == 0, stdout
-    assert run("check", "--update", base, out)[1].endswith("0 changed, 49 unchanged\n")
+    assert run("check", "--update", base, out)[1].endswith("0 changed, 29 unchanged\n")
 
 
 def test_update_creates_a_missing_baseline(tmp_path, run):

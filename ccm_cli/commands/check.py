@@ -17,6 +17,8 @@ from ccm_cli.errors import UsageError
 
 #: Differences (and update changes) listed on stdout before "... and N more".
 LIST_LIMIT = 20
+#: Order of units in the table's "worst" column.
+UNIT_ORDER = [regress.DISTANCE, regress.RMS, regress.ABS]
 
 
 def _non_negative(ctx, param, value):
@@ -133,7 +135,8 @@ def _print_report(report: regress.CheckReport, *, report_path, junit_path) -> No
         if g.only_in:
             worst = f"only in {g.only_in}"
         else:
-            worst = ", ".join(f"{_num(v)} {unit}" for unit, v in sorted(g.worst.items())) or "-"
+            units = sorted(g.worst, key=UNIT_ORDER.index)
+            worst = ", ".join(f"{_num(g.worst[unit])} {unit}" for unit in units) or "-"
         rows.append((g.name, str(g.files), str(g.differ), worst))
     widths = [max(len(row[i]) for row in rows) for i in range(3)]
     for name, files, differ, worst in rows:

@@ -1,0 +1,122 @@
+"""Shared fixtures: small rigs built in code, written to files when a test
+drives the command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "samples"
+
+
+def strip_rig(n_side: int = 9, *, seed: int = 0, interior: bool = False) -> dict:
+    """A three-bone strip (upper -> lower -> hand) with rigid ends, mixed weights
+    around both joints, a cluster at each joint, cluster samples and PSD shapes
+    at two poses. Weights and sample offsets are random but reproducible."""
+    rng = np.random.default_rng(seed)
+    xs = np.linspace(0, 300, n_side)
+    top = [[float(x), 10.0] for x in xs]
+    bottom = [[float(x), -10.0] for x in xs[::-1]]
+    outline = top + bottom
+    bones = [
+        {"name": "upper", "parent": None, "x": 0, "y": 0, "rotation": 5, "length": 100},
+        {"name": "lower", "parent": "upper", "x": 100, "y": 0, "rotation": -5, "length": 100},
+        {"name": "hand", "parent": "lower", "x": 100, "y": 0, "scale": [1.1, 0.9], "length": 100},
+    ]
+
+    def weights(x):
+        if x <= 60:
+            return {"upper": 1}
+        if x >= 250:
+            return {"hand": 1}
+        if x < 150:
+            a = float(np.clip((x - 60) / 80 + rng.uniform(-0.05, 0.05), 0.05, 0.95))
+            return {"upper": 1 - a, "lower": a}
+        a = float(np.clip((x - 150) / 90 + rng.uniform(-0.05, 0.05), 0.05, 0.95))
+        return {"lower": 1 - a, "hand": a}
+
+    w = [weights(x) for x, _ in outline]
+    n = len(outline)
+
+    def nearest(x0):
+        """The top and the bottom vertex nearest to x0."""
+        xs_all = np.array([x for x, _ in outline])
+        top_i = int(np.argmin(np.abs(xs_all[:n_side] - x0)))
+        bottom_i = n_side + int(np.argmin(np.abs(xs_all[n_side:] - x0)))
+        return [top_i, bottom_i]
+
+    mid, mid2 = nearest(100), nearest(200)
+    for i in mid:
+        w[i] = {"upper": 0.5, "lower": 0.5}
+    part = {
+        "name": "arm",
+        "outline": outline,
+        "weights": w,
+        "clusters": [{"name": "elbow", "vertices": mid}, {"name": "wrist", "vertices": mid2}],
+    }
+    if interior:
+        part["interior"] = [[50.0, 0.0], [100.0, 2.0], [180.0, -3.0], [260.0, 1.0]]
+        part["interior_weights"] = [
+            {"upper": 1},
+            {"upper": 0.5, "lower": 0.5},
+            {"lower": 0.6, "hand": 0.4},
+            {"hand": 1},
+        ]
+    poses = {
+        "bend": {"lower": {"rotation": 80}},
+        "twist": {"lower": {"rotation": 30}, "hand": {"rotation": -60, "translation": [5, 3]}},
+    }
+    rest = np.array(outline)
+
+    def jitter(idx):
+        return {str(i): [float(v) for v in rest[i] + rng.normal(0, 3, 2)] for i in idx}
+
+    rig = {
+        "format": "ccm-rig",
+        "version": 1,
+        "name": "strip",
+        "bones": bones,
+        "parts": [part],
+        "poses": poses,
+        "cluster_samples": [
+            {"pose": "bend", "part": "arm", "positions": jitter(mid)},
+            {"pose": "twist", "part": "arm", "positions": jitter(mid2)},
+        ],
+        "psd_shapes": [
+            {"pose": "bend", "part": "arm", "positions": jitter(mid + [mid[0] - 1])},
+            {"pose": "twist", "part": "arm", "positions": jitter([n // 2 - 2, n // 2 - 3])},
+        ],
+    }
+    return rig
+
+
+def anim_for(tracks: dict, *, fps: float = 10, duration: float = 1.0) -> dict:
+    return {"format": "ccm-anim", "version": 1, "fps": fps, "duration": duration, "tracks": tracks}
+
+
+BEND_ANIM = {
+    "lower": {
+        "rotation": [
+            {"t": 0, "value": 0},
+            {"t": 0.5, "value": 80, "curve": [0.42, 0, 0.58, 1]},
+            {"t": 1.0, "value": 120},
+        ]
+    },
+    "hand": {"rotation": [{"t": 0, "value": 0}, {"t": 1.0, "value": -40}]},
+}
+
+
+def write_json(path: Path, data: dict) -> Path:
+    path.write_text(json.dumps(data, indent=1))
+    return path
+
+
+@pytest.fixture
+def strip_files(tmp_path):
+    rig = write_json(tmp_path / "rig.json", strip_rig())
+    anim = write_json(tmp_path / "anim.json", anim_for(BEND_ANIM))
+    return rig, anim
