@@ -16,9 +16,9 @@ built-in default style (never the user's matplotlibrc) and encoded here
 (`encode_png`) without metadata, so equal inputs give equal bytes.
 
 Sizes (stroke widths, markers, the title's font) are in pixels for a 512 px
-image and scale with the image. `_FrameArtists` draws one frame into any
-matplotlib figure or axes through a given transform, which is what a
-side-by-side grid or an overlay of several methods needs.
+image and scale with the image (down to `MIN_STYLE_SIZE`). `_FrameArtists`
+draws one frame into any matplotlib figure or axes through a given transform,
+which is what a side-by-side grid or an overlay of several methods needs.
 """
 
 from __future__ import annotations
@@ -47,12 +47,14 @@ __all__ = ["STYLE", "FrameRenderer", "Style", "view_box"]
 
 #: Image size the style's pixel sizes are given for.
 REFERENCE_SIZE = 512
+#: Below this image size the style stops shrinking, so thin lines stay visible.
+MIN_STYLE_SIZE = 256
 #: Agg resolution; sizes are converted from pixels to points through it.
 DPI = 100
 #: Decimals of SVG coordinates (pixels).
 SVG_DECIMALS = 3
-#: zlib level of PNG frames (6: zlib's default; 1 is ~2x faster, ~25% larger).
-PNG_COMPRESSION = 6
+#: zlib level of PNG frames (3: ~1.5 ms less per 512 px frame than 6, ~15% larger).
+PNG_COMPRESSION = 3
 #: A view box side never falls below this fraction of its larger side.
 MIN_ASPECT = 1e-3
 
@@ -205,7 +207,9 @@ class _Geometry:
         """
         tri = self.triangles[i]
         a, b, c = vertices[tri[:, 0]], vertices[tri[:, 1]], vertices[tri[:, 2]]
-        cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+        cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (
+            c[:, 0] - a[:, 0]
+        )
         flip = cross < 0
         out = tri.copy()
         out[flip, 1], out[flip, 2] = tri[flip, 2], tri[flip, 1]
@@ -422,7 +426,7 @@ class FrameRenderer:
         self.width, self.height = image_size(self.view, self.size)
         self.box = frame_box(self.view, self.width, self.height)
         self.scale = self.width / (self.box[2] - self.box[0])  # pixels per rig unit
-        self.style = style.scaled(self.size / REFERENCE_SIZE)
+        self.style = style.scaled(max(self.size, MIN_STYLE_SIZE) / REFERENCE_SIZE)
         self._geometry = _Geometry(self.parts, self.kinds)
         self._canvas: FigureCanvasAgg | None = None
 
@@ -506,7 +510,13 @@ class FrameRenderer:
         )
         out.append(
             self._svg_circles(
-                "free", xs, ys, (st.free_diameter - st.free_width) / 2, st.background, st.free, g.free
+                "free",
+                xs,
+                ys,
+                (st.free_diameter - st.free_width) / 2,
+                st.background,
+                st.free,
+                g.free,
             )
         )
         half = st.cluster_side / 2
@@ -590,7 +600,9 @@ class FrameRenderer:
         vertices = np.asarray(vertices, dtype=np.float64)
         bones = np.asarray(bones, dtype=np.float64).reshape(-1, 2, 2)
         if vertices.shape != (len(self.kinds), 2):
-            raise ValueError(f"vertices: expected shape ({len(self.kinds)}, 2), got {vertices.shape}")
+            raise ValueError(
+                f"vertices: expected shape ({len(self.kinds)}, 2), got {vertices.shape}"
+            )
         return vertices, bones
 
 
