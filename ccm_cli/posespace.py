@@ -163,12 +163,16 @@ def sample_rbf(rig, samples, settings: dict) -> tuple[RBF, list] | tuple[None, l
     channels = sorted(named, key=lambda bc: (bc[0], order[bc[1]]))
     space = PoseSpace(channels, rig.size, rig.skeleton.names)
     poses = rig.named_poses(names)
-    space.check_scales(poses, lambda i: f"pose {names[i]!r}")
-    rbf = RBF.build(
-        space,
-        space.vectors(poses),
-        names,
-        rbf_width=settings.get("rbf_width"),
-        rbf_regularization=settings.get("rbf_regularization") or 0.0,
-    )
+    try:
+        space.check_scales(poses, lambda i: f"pose {names[i]!r}")
+        rbf = RBF.build(
+            space,
+            space.vectors(poses),
+            names,
+            rbf_width=settings.get("rbf_width"),
+            rbf_regularization=settings.get("rbf_regularization") or 0.0,
+        )
+    except InputError as exc:
+        exc.file, exc.path = exc.file or rig.file, exc.path or "poses"
+        raise
     return rbf, names
