@@ -1,11 +1,38 @@
-"""`ccm import SOURCE -o DIR`: bring rigs from glTF and Godot scenes (stub)."""
+"""`ccm import SOURCE -o DIR`: bring rigs and animations from glTF 2.0 skins
+and Godot 4 Skeleton2D scenes into ccm's formats (the work is in
+`ccm_cli.importers`; this is the click layer)."""
+
+from __future__ import annotations
 
 import click
 
+from ccm_cli.importers import import_file, write_result
+
 
 @click.command("import")
-@click.argument("source", type=click.Path())
-@click.option("-o", "--out", "out_dir", type=click.Path(), default=".")
-def command(source, out_dir):
-    """Import a glTF skin or a Godot Skeleton2D scene as a ccm rig."""
-    raise click.UsageError("ccm import is not implemented yet")
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.option(
+    "-o",
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default=".",
+    show_default=True,
+    help="Folder for <name>.rig.json and <name>.<animation>.anim.json.",
+)
+@click.option("--animation", "animation", default=None, help="Import only this animation.")
+@click.option(
+    "--fps",
+    type=float,
+    default=None,
+    help="Frame rate of the animations (default: the source's sampling, else 24).",
+)
+def command(source, out_dir, animation, fps):
+    """Import a glTF skin (.gltf, .glb) or a Godot Skeleton2D scene (.tscn) as a
+    ccm rig and one animation file per animation. What ccm cannot represent is
+    reported as warnings on stderr."""
+    result = import_file(source, animation=animation, fps=fps)
+    for line in result.warnings:
+        click.echo(f"ccm: warning: {line}", err=True)
+    for path in write_result(result, out_dir, source=source):
+        click.echo(str(path))

@@ -1,0 +1,203 @@
+"""Importers: rigs and animations from engines, as ccm files (SPEC §4, §6).
+
+`import_file` looks at a file's content (not only its extension) and hands it
+to the glTF 2.0 reader (`.gltf`, `.glb`) or the Godot 4 scene reader (`.tscn`).
+Each returns an `ImportResult`: a rig dict, one anim dict per animation and the
+warnings about what ccm cannot represent. `write_result` validates them with
+`ccm_cli.formats` and writes them atomically; nothing here prints.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ccm_cli.errors import InputError, OutputError, UsageError
+from ccm_cli.importers.mesh import clean, file_stem
+
+
+@dataclass
+class ImportResult:
+    """What an import produced.
+
+    Attributes
+    ----------
+    name : str
+        The rig's name (and the stem of the files written).
+    rig : dict
+        A ccm-rig document.
+    animations : dict
+        Animation file stem -> ccm-anim document, in the source's order.
+    warnings : list of str
+        One line each, for what ccm cannot represent.
+    """
+
+    name: str
+    rig: dict
+    animations: dict[str, dict] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+
+def sniff(path: Path) -> str:
+    """``"glb"``, ``"gltf"`` or ``"tscn"`` from the file's first bytes."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(64)
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
+    if head[:4] == b"glTF":
+        return "glb"
+    text = head.lstrip(b"\xef\xbb\xbf \t\r\n")
+    if text.startswith(b"[gd_scene"):
+        return "tscn"
+    if text.startswith(b"{"):
+        return "gltf"
+    suffix = path.suffix.lower()
+    raise InputError(
+        "not a glTF 2.0 file (.gltf JSON or .glb) nor a Godot 4 text scene (.tscn)"
+        + (f" despite its {suffix} extension" if suffix in (".gltf", ".glb", ".tscn") else ""),
+        file=str(path),
+    )
+
+
+def import_file(source, *, animation: str | None = None, fps: float | None = None) -> ImportResult:
+    """Read ``source`` and convert it; ``animation`` keeps only that one
+    (by its source name or its file stem), ``fps`` sets the frame rate."""
+    path = Path(source)
+    kind = sniff(path)
+    if fps is not None and not fps > 0:
+        raise UsageError(f"--fps must be positive, got {fps}")
+    what = "glTF" if kind in ("gltf", "glb") else "Godot scene"
+    try:
+        if kind in ("gltf", "glb"):
+            from ccm_cli.importers import gltf
+
+            return gltf.import_gltf(path, binary=kind == "glb", animation=animation, fps=fps)
+        from ccm_cli.importers import godot
+
+        return godot.import_tscn(path, animation=animation, fps=fps)
+    except (
+        KeyError,
+        IndexError,
+        TypeError,
+        ValueError,
+        AttributeError,
+        np.linalg.LinAlgError,
+    ) as exc:
+        # A reference or a value of the wrong kind somewhere deep in the file.
+        raise InputError(f"malformed {what}: {type(exc).__name__}: {exc}", file=str(path)) from None
+
+
+def select_animation(names: list[str], wanted: str | None, *, file: str) -> list[str]:
+    """The source animation names to convert: all, or the one asked for."""
+    if wanted is None:
+        return names
+    for name in names:
+        if wanted in (name, file_stem(name)):
+            return [name]
+    known = ", ".join(names) if names else "none"
+    raise UsageError(f"{file}: no animation named {wanted!r} (the file has: {known})")
+
+
+def key(t: float, value, curve="linear") -> dict:
+    """One ccm key, numbers cleaned; ``curve`` omitted when linear."""
+    if isinstance(value, list | tuple):
+        value = [clean(v) for v in value]
+    else:
+        value = clean(value)
+    out = {"t": clean(t), "value": value}
+    if curve != "linear":
+        out["curve"] = curve if isinstance(curve, str) else [clean(c) for c in curve]
+    return out
+
+
+def _flat(value) -> bool:
+    if isinstance(value, list | tuple):
+        return len(value) <= 8 and all(not isinstance(x, dict | list | tuple) for x in value)
+    return not isinstance(value, dict)
+
+
+def dumps(doc: dict) -> str:
+    """JSON with two-space indentation but short numeric arrays on one line,
+    so a mesh reads as one vertex per line."""
+
+    def enc(v, depth):
+        pad = "  " * (depth + 1)
+        end = "  " * depth
+        if isinstance(v, dict):
+            if not v:
+                return "{}"
+            items = [f"{pad}{json.dumps(k)}: {enc(x, depth + 1)}" for k, x in v.items()]
+            return "{\n" + ",\n".join(items) + "\n" + end + "}"
+        if isinstance(v, list | tuple):
+            if not v:
+                return "[]"
+            flat = all(not isinstance(x, dict | list | tuple) for x in v)
+            if flat and len(v) <= 8:
+                return "[" + ", ".join(enc(x, depth + 1) for x in v) + "]"
+            small = all(isinstance(x, dict) and all(_flat(y) for y in x.values()) for x in v)
+            if small:
+                items = [pad + json.dumps(x, separators=(", ", ": ")) for x in v]
+            else:
+                items = [pad + enc(x, depth + 1) for x in v]
+            return "[\n" + ",\n".join(items) + "\n" + end + "]"
+        return json.dumps(v, allow_nan=False)
+
+    return enc(doc, 0) + "\n"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(path)) from None
+
+
+def validate(result: ImportResult) -> None:
+    """Check the documents with `ccm_cli.formats` (when it is there)."""
+    try:
+        from ccm_cli.formats import parse_anim, parse_rig
+    except ImportError:  # pragma: no cover - the formats module is being written
+        return
+    rig = parse_rig(result.rig, file=f"{result.name}.rig.json")
+    for stem, anim in result.animations.items():
+        parse_anim(anim, file=f"{result.name}.{stem}.anim.json", rig=rig)
+
+
+def write_result(result: ImportResult, out_dir, *, source=None) -> list[Path]:
+    """Validate, then write ``DIR/<name>.rig.json`` and ``DIR/<name>.<anim>.anim.json``.
+
+    Nothing is written unless every document is valid; the source is never
+    overwritten. Returns the paths written.
+    """
+    validate(result)
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create: {exc.strerror or exc}", file=str(out)) from None
+    targets = [(out / f"{result.name}.rig.json", result.rig)]
+    targets += [
+        (out / f"{result.name}.{stem}.anim.json", doc) for stem, doc in result.animations.items()
+    ]
+    if source is not None:
+        src = Path(source).resolve()
+        for path, _ in targets:
+            if path.resolve() == src:
+                raise UsageError(f"{path}: would overwrite the source file")
+    texts = [(path, dumps(doc)) for path, doc in targets]
+    for path, text in texts:
+        _write_atomic(path, text)
+    return [path for path, _ in texts]

@@ -1,0 +1,645 @@
+"""Godot 4 import: a Skeleton2D with its Bone2D children, the Polygon2D nodes
+skinned to it and the AnimationPlayer's animations of the bones.
+
+Godot skins a Polygon2D vertex in the skeleton's space: each bone contributes
+``pose_j · inv(rest_j)`` (both accumulated down the bone tree, ``rest`` the
+Bone2D's rest transform), weighted by the vertex's four largest bone weights
+normalized to sum 1 (Polygon2D's own rule; a vertex with no weight is not
+skinned). That is ccm's LBS (SPEC §3) with the rest transforms as the bind
+pose, so the ccm rig lives in skeleton space with the polygon's vertices
+(``polygon`` + ``offset``) brought there. Godot's y axis points down, ccm's up:
+every point and translation is mirrored in y, which negates rotations and
+keeps scales. An animation holds, for each bone channel it does not track, the
+pose the scene was saved in, so ccm gets a constant track for those (saved
+pose minus rest) wherever they differ.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ccm_cli.errors import InputError
+from ccm_cli.importers import ImportResult, key, select_animation
+from ccm_cli.importers.mesh import (
+    SKEW,
+    clean,
+    decompose2,
+    detect_fps,
+    ear_clip,
+    file_stem,
+    mesh_parts,
+    normalize_weights,
+    unique_names,
+    unwrap_degrees,
+    wrap_degrees,
+)
+from ccm_cli.importers.tscn import Ctor, parse
+
+MIRROR = np.diag([1.0, -1.0, 1.0])
+
+
+def _vec2(value, default=(0.0, 0.0)) -> tuple[float, float]:
+    if value is None:
+        return default
+    if isinstance(value, Ctor) and value.name in ("Vector2", "Vector2i") and len(value.args) == 2:
+        return float(value.args[0]), float(value.args[1])
+    raise ValueError(f"expected a Vector2, got {value!r}")
+
+
+def _floats(value) -> list[float]:
+    if isinstance(value, Ctor):
+        return [float(a) for a in value.args]
+    if isinstance(value, list):
+        return [float(a) for a in value]
+    raise ValueError(f"expected an array of numbers, got {value!r}")
+
+
+def _points(value) -> np.ndarray:
+    flat = _floats(value)
+    return np.array(flat, dtype=np.float64).reshape(-1, 2)
+
+
+def transform2d(value) -> np.ndarray:
+    """A ``Transform2D(xx, xy, yx, yy, ox, oy)`` as a (3, 3) matrix (Godot axes)."""
+    if value is None:
+        return np.eye(3)
+    a = _floats(value)
+    if len(a) != 6:
+        raise ValueError(f"expected Transform2D with 6 numbers, got {value!r}")
+    return np.array([[a[0], a[2], a[4]], [a[1], a[3], a[5]], [0.0, 0.0, 1.0]])
+
+
+def node_matrix(props: dict) -> np.ndarray:
+    """A Node2D's local transform from position, rotation, scale and skew
+    (Godot's ``Transform2D(rotation, scale, skew, position)``)."""
+    px, py = _vec2(props.get("position"))
+    rot = float(props.get("rotation", 0.0))
+    sx, sy = _vec2(props.get("scale"), (1.0, 1.0))
+    skew = float(props.get("skew", 0.0))
+    return np.array(
+        [
+            [math.cos(rot) * sx, -math.sin(rot + skew) * sy, px],
+            [math.sin(rot) * sx, math.cos(rot + skew) * sy, py],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+
+
+class Scene:
+    """The nodes of a scene by path (a tuple of names; the root is ``()``)
+    and its sub-resources by id."""
+
+    def __init__(self, path: Path):
+        self.file = str(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise InputError(f"not a text scene: {exc}", file=self.file) from None
+        self.sections = parse(text, file=self.file)
+        self.sub = {s.attrs.get("id"): s for s in self.sections if s.tag == "sub_resource"}
+        self.nodes: dict[tuple, dict] = {}
+        self.order: list[tuple] = []
+        for s in self.sections:
+            if s.tag != "node":
+                continue
+            parent = s.attrs.get("parent")
+            if parent is None:
+                p = ()
+            elif parent == ".":
+                p = ()
+            else:
+                p = tuple(str(parent).split("/"))
+            path_ = () if parent is None else p + (str(s.attrs.get("name")),)
+            self.nodes[path_] = {
+                "type": s.attrs.get("type"),
+                "name": s.attrs.get("name"),
+                "props": s.props,
+                "instance": s.attrs.get("instance"),
+                "line": s.line,
+            }
+            self.order.append(path_)
+
+    @staticmethod
+    def resolve(base: tuple, rel: str) -> tuple:
+        out = list(base)
+        for part in str(rel).split("/"):
+            if part in ("", "."):
+                continue
+            if part == "..":
+                if out:
+                    out.pop()
+            else:
+                out.append(part)
+        return tuple(out)
+
+    def global_matrix(self, path: tuple) -> np.ndarray:
+        m = np.eye(3)
+        for k in range(1, len(path) + 1):
+            node = self.nodes.get(path[:k])
+            if node is not None:
+                m = m @ node_matrix(node["props"])
+        return m
+
+    def subresource(self, value, what: str):
+        if isinstance(value, Ctor) and value.name == "SubResource" and value.args:
+            sec = self.sub.get(value.args[0])
+            if sec is not None:
+                return sec
+        raise InputError(f"{what}: not a SubResource of this file ({value!r})", file=self.file)
+
+
+def _ease(x: float, c: float) -> float:
+    """Godot's ``ease(x, c)`` (the key transition curve)."""
+    x = min(max(x, 0.0), 1.0)
+    if c > 0:
+        return 1.0 - (1.0 - x) ** (1.0 / c) if c < 1.0 else x**c
+    if c < 0:
+        if x < 0.5:
+            return (x * 2.0) ** (-c) * 0.5
+        return (1.0 - (1.0 - (x - 0.5) * 2.0) ** (-c)) * 0.5 + 0.5
+    return 0.0
+
+
+class _Track:
+    """A value track's keys in ccm's pose values (mirrored), with Godot's
+    interpolation."""
+
+    def __init__(self, times, values, transitions, interp, step, angle):
+        self.t = np.asarray(times, dtype=np.float64)
+        self.v = np.asarray(values, dtype=np.float64).reshape(len(self.t), -1)
+        self.tr = np.asarray(transitions, dtype=np.float64)
+        self.interp, self.step, self.angle = interp, step, angle
+
+    def lerp(self, a, b, c):
+        if self.angle:
+            return a + c * np.array([wrap_degrees(float(d)) for d in (b - a)])
+        return a + c * (b - a)
+
+    def value(self, t: float) -> np.ndarray:
+        t0, v = self.t, self.v
+        if len(t0) == 1 or t <= t0[0]:
+            return v[0]
+        if t >= t0[-1]:
+            return v[-1]
+        i = int(np.searchsorted(t0, t, side="right") - 1)
+        c = (t - t0[i]) / (t0[i + 1] - t0[i])
+        if self.step:
+            return v[i]
+        if self.tr[i] != 1.0:
+            c = _ease(c, float(self.tr[i]))
+        if self.interp in (2, 4):  # cubic: Godot's Barry-Goldman in time
+            pre = v[i - 1] if i > 0 else v[i]
+            post = v[i + 2] if i + 2 < len(t0) else v[i + 1]
+            to_t = t0[i + 1] - t0[i]
+            pre_t = (t0[i - 1] - t0[i]) if i > 0 else 0.0
+            post_t = (t0[i + 2] - t0[i]) if i + 2 < len(t0) else to_t
+            return _cubic_in_time(v[i], v[i + 1], pre, post, c, to_t, pre_t, post_t)
+        return self.lerp(v[i], v[i + 1], c)
+
+
+def _cubic_in_time(a, b, pre, post, w, to_t, pre_t, post_t):
+    def lerp(x, y, u):
+        return x + (y - x) * u
+
+    t = lerp(0.0, to_t, w)
+    a1 = lerp(pre, a, 0.0 if pre_t == 0 else (t - pre_t) / -pre_t)
+    a2 = lerp(a, b, 0.5 if to_t == 0 else t / to_t)
+    a3 = lerp(b, post, 1.0 if post_t - to_t == 0 else (t - to_t) / (post_t - to_t))
+    b1 = lerp(a1, a2, 0.0 if to_t - pre_t == 0 else (t - pre_t) / (to_t - pre_t))
+    b2 = lerp(a2, a3, 1.0 if post_t == 0 else t / post_t)
+    return lerp(b1, b2, 0.5 if to_t == 0 else t / to_t)
+
+
+def import_tscn(path: Path, *, animation=None, fps=None) -> ImportResult:
+    """Import a Godot 4 ``.tscn`` scene (see the module docstring)."""
+    scene = Scene(path)
+    file = scene.file
+    warnings: list[str] = []
+    skeletons = [p for p in scene.order if scene.nodes[p]["type"] == "Skeleton2D"]
+    if not skeletons:
+        raise InputError("no Skeleton2D node: not a Godot 2D skeletal scene", file=file)
+    skel = skeletons[0]
+    if len(skeletons) > 1:
+        warnings.append(
+            "only the first Skeleton2D is imported; ignored: "
+            + ", ".join("/".join(p) for p in skeletons[1:])
+        )
+    skel_props = scene.nodes[skel]["props"]
+    if skel_props.get("modification_stack") is not None or any(
+        s.attrs.get("type", "").startswith("SkeletonModification") for s in scene.sub.values()
+    ):
+        warnings.append(
+            "the Skeleton2D has modifications (IK, look-at, physics); ccm cannot represent "
+            "them, they are ignored"
+        )
+
+    # Bones, in tree (file) order.
+    bone_paths = [
+        p
+        for p in scene.order
+        if scene.nodes[p]["type"] == "Bone2D" and len(p) > len(skel) and p[: len(skel)] == skel
+    ]
+    if not bone_paths:
+        raise InputError(f"Skeleton2D {'/'.join(skel)!r} has no Bone2D", file=file)
+    names = unique_names([str(scene.nodes[p]["name"]) for p in bone_paths], "bone")
+    index = {p: k for k, p in enumerate(bone_paths)}
+    parent = []
+    for p in bone_paths:
+        q = p[:-1]
+        while len(q) > len(skel) and q not in index:
+            q = q[:-1]
+        parent.append(index.get(q))
+    rest = [MIRROR @ transform2d(scene.nodes[p]["props"].get("rest")) @ MIRROR for p in bone_paths]
+    saved = [MIRROR @ node_matrix(scene.nodes[p]["props"]) @ MIRROR for p in bone_paths]
+    bind_values, pose_values = [], []
+    for k, name in enumerate(names):
+        x, y, rot, sx, sy, skew = decompose2(rest[k])
+        if skew > SKEW:
+            warnings.append(f"bone {name!r}: its rest transform has skew; ccm cannot represent it")
+        bind_values.append((x, y, rot, sx, sy))
+        x, y, rot, sx, sy, skew = decompose2(saved[k])
+        if skew > SKEW:
+            warnings.append(f"bone {name!r}: its saved pose has skew; ccm cannot represent it")
+        pose_values.append((x, y, rot, sx, sy))
+    bones = []
+    for k, name in enumerate(names):
+        props = scene.nodes[bone_paths[k]]["props"]
+        kids = [c for c in range(len(names)) if parent[c] == k]
+        if props.get("auto_calculate_length_and_angle", True) is False or not kids:
+            length = float(props.get("length", 16.0))
+        else:
+            length = math.hypot(bind_values[kids[0]][0], bind_values[kids[0]][1])
+        x, y, rot, sx, sy = bind_values[k]
+        bones.append(
+            {
+                "name": name,
+                "parent": None if parent[k] is None else names[parent[k]],
+                "x": clean(x),
+                "y": clean(y),
+                "rotation": clean(rot),
+                "scale": [clean(sx), clean(sy)],
+                "length": clean(abs(length)),
+            }
+        )
+
+    # Polygons skinned to this skeleton.
+    skel_inv = np.linalg.inv(scene.global_matrix(skel))
+    parts, labels = [], []
+    static_bone = None
+    for p in scene.order:
+        node = scene.nodes[p]
+        if node["type"] != "Polygon2D":
+            continue
+        props = node["props"]
+        label = str(node["name"])
+        ref = props.get("skeleton")
+        target = scene.resolve(p, ref.args[0]) if isinstance(ref, Ctor) and ref.args else None
+        if target != skel or not props.get("bones"):
+            warnings.append(f"Polygon2D {label!r} is not skinned to the skeleton; skipped")
+            continue
+        pts = _points(props.get("polygon", Ctor("PackedVector2Array", ())))
+        n = len(pts)
+        if n < 3:
+            warnings.append(f"Polygon2D {label!r} has fewer than 3 vertices; skipped")
+            continue
+        ox, oy = _vec2(props.get("offset"))
+        to_skel = skel_inv @ scene.global_matrix(p)
+        local = np.column_stack([pts + [ox, oy], np.ones(n)])
+        pts2 = (MIRROR @ to_skel @ local.T).T[:, :2]
+        weights, unbound, missing = _godot_weights(props["bones"], n, skel, p, scene, index, names)
+        if missing:
+            warnings.append(
+                f"Polygon2D {label!r}: weights for bone paths not in the skeleton ignored (as "
+                f"Godot does): {', '.join(missing)}"
+            )
+        if unbound:
+            if static_bone is None:
+                static_bone = unique_names(names + ["static"], "bone")[-1]
+            warnings.append(
+                f"Polygon2D {label!r}: {len(unbound)} vertices have no bone weight (Godot leaves "
+                f"them unskinned); bound to a static bone {static_bone!r}"
+            )
+            for i in unbound:
+                weights[i] = {static_bone: 1.0}
+        polys = props.get("polygons") or []
+        if polys:
+            tris = []
+            for face in polys:
+                idx = [int(i) for i in _floats(face)]
+                if any(not 0 <= i < n for i in idx):
+                    raise InputError(f"Polygon2D {label!r}: polygons index out of range", file=file)
+                tris += [(idx[a], idx[b], idx[c]) for a, b, c in ear_clip(pts2[idx])]
+            tris = np.array(tris, dtype=np.int64)
+            used = np.unique(tris)
+            if len(used) < n:
+                warnings.append(
+                    f"Polygon2D {label!r}: {n - len(used)} vertices in no polygon dropped"
+                )
+            comps = mesh_parts(tris, pts2, file=file, what=f"Polygon2D {label!r}")
+            for c, comp in enumerate(comps):
+                labels.append(label if len(comps) == 1 else f"{label}_{c + 1}")
+                if comp.holes:
+                    warnings.append(
+                        f"{labels[-1]}: the mesh has {comp.holes + 1} boundary loops; the outline "
+                        "is the outer one, the holes' vertices are interior"
+                    )
+                parts.append(_part(pts2, weights, comp.outline, comp.interior, comp.triangles))
+        else:
+            internal = int(props.get("internal_vertex_count", 0))
+            outline = list(range(n - internal))
+            if len(outline) < 3:
+                warnings.append(f"Polygon2D {label!r}: fewer than 3 outline vertices; skipped")
+                continue
+            tris = np.array(ear_clip(pts2[outline]), dtype=np.int64).reshape(-1, 3)
+            labels.append(label)
+            parts.append(_part(pts2, weights, outline, list(range(n - internal, n)), tris))
+    if not parts:
+        raise InputError("no Polygon2D skinned to the Skeleton2D", file=file)
+    for part, name in zip(parts, unique_names(labels, "part"), strict=True):
+        part["name"] = name
+    if static_bone is not None:
+        bones.append({"name": static_bone, "parent": None, "length": 0.0})
+    stem = file_stem(path.stem)
+    rig = {
+        "format": "ccm-rig",
+        "version": 1,
+        "name": stem,
+        "note": (
+            f"Imported from Godot scene {path.name}: Skeleton2D {'/'.join(skel)!r}, in skeleton "
+            "space with y mirrored (Godot's y points down, ccm's up), so rotations change "
+            "sign. Bind pose from the bones' rest transforms."
+        ),
+        "bones": bones,
+        "parts": parts,
+    }
+
+    anims = _animations(scene, warnings)
+    chosen = select_animation(list(anims), animation, file=file)
+    stems = unique_names([file_stem(nm) for nm in anims], "animation")
+    out: dict[str, dict] = {}
+    ctx = (scene, index, names, bind_values, pose_values)
+    for (nm, (sec, root)), st in zip(anims.items(), stems, strict=True):
+        if nm in chosen:
+            out[st] = _animation(ctx, nm, sec, root, fps, warnings)
+    return ImportResult(stem, rig, out, warnings)
+
+
+def _part(pts2, weights, outline, interior, triangles) -> dict:
+    part = {
+        "name": None,
+        "outline": [[clean(a), clean(b)] for a, b in pts2[outline]],
+        "weights": [weights[i] for i in outline],
+    }
+    if interior:
+        part["interior"] = [[clean(a), clean(b)] for a, b in pts2[interior]]
+        part["interior_weights"] = [weights[i] for i in interior]
+    part["triangles"] = np.asarray(triangles).tolist()
+    return part
+
+
+def _godot_weights(bones_prop, n, skel, poly_path, scene, index, names):
+    """Per-vertex weights as Godot's Polygon2D computes them: bones in array
+    order, each vertex keeping its four largest weights (ties to the earlier
+    bone), normalized."""
+    top = [[] for _ in range(n)]  # (weight, bone index), largest first
+    missing = []
+    items = list(bones_prop)
+    for e in range(0, len(items) - 1, 2):
+        bone_path, w = str(items[e]), _floats(items[e + 1])
+        if len(w) != n:
+            continue  # Godot skips arrays of the wrong length
+        target = Scene.resolve(skel, bone_path)
+        if target not in index:
+            if any(x != 0 for x in w):
+                missing.append(bone_path)
+            continue
+        b = index[target]
+        for j in range(n):
+            if w[j] == 0.0:
+                continue
+            lst = top[j]
+            pos = next((k for k, (wk, _) in enumerate(lst) if wk < w[j]), len(lst))
+            if pos < 4:
+                lst.insert(pos, (w[j], b))
+                del lst[4:]
+    weights, unbound = [], []
+    for j in range(n):
+        if not top[j]:
+            weights.append(None)
+            unbound.append(j)
+            continue
+        pairs = [(names[b], wk) for wk, b in top[j]]
+        weights.append(normalize_weights(pairs, file=scene.file, what=f"vertex {j}"))
+    return weights, unbound, missing
+
+
+def _animations(scene: Scene, warnings) -> dict:
+    """Animation name -> (its section, the node path its tracks are relative to)."""
+    out: dict = {}
+    for p in scene.order:
+        node = scene.nodes[p]
+        if node["type"] != "AnimationPlayer":
+            continue
+        root_ref = node["props"].get("root_node")
+        root = scene.resolve(p, root_ref.args[0] if isinstance(root_ref, Ctor) else "..")
+        libs = []
+        for k, v in node["props"].items():
+            if k == "libraries" and isinstance(v, dict):
+                libs += list(v.items())
+            elif k.startswith("libraries/"):
+                libs.append((k[len("libraries/") :], v))
+        for lib_name, ref in libs:
+            lib = scene.subresource(ref, f"AnimationPlayer {node['name']!r} library")
+            data = lib.props.get("_data", {})
+            for anim_name, anim_ref in data.items():
+                full = f"{lib_name}/{anim_name}" if lib_name else str(anim_name)
+                out[full] = (scene.subresource(anim_ref, f"animation {full!r}"), root)
+    if not out:  # animations that no player references: relative to the scene root
+        for s in scene.sections:
+            if s.tag == "sub_resource" and s.attrs.get("type") == "Animation":
+                out[str(s.props.get("resource_name") or f"animation_{s.attrs.get('id')}")] = (s, ())
+    return out
+
+
+_CHANNEL = {
+    "rotation": "rotation",
+    "rotation_degrees": "rotation",
+    "position": "translation",
+    "scale": "scale",
+}
+
+
+def _animation(ctx, name, sec, root, fps, warnings) -> dict:
+    scene, index, names, bind_values, pose_values = ctx
+    props = sec.props
+    length = float(props.get("length", 1.0))
+    loop = int(props.get("loop_mode", 0)) != 0
+    count = 1 + max(
+        [int(k.split("/")[1]) for k in props if k.startswith("tracks/") and k.count("/") >= 2],
+        default=-1,
+    )
+    ignored, channels = [], {}
+    all_times = [length]
+    for i in range(count):
+        g = {k.split("/", 2)[2]: v for k, v in props.items() if k.startswith(f"tracks/{i}/")}
+        kind = g.get("type", "value")
+        tpath = g.get("path")
+        tpath = tpath.args[0] if isinstance(tpath, Ctor) else str(tpath)
+        if not g.get("enabled", True):
+            continue
+        if kind != "value":
+            ignored.append(f"{tpath} ({kind} track)")
+            continue
+        node_part, _, prop = tpath.partition(":")
+        target = scene.resolve(root, node_part)
+        if target not in index or prop not in _CHANNEL:
+            ignored.append(tpath)
+            continue
+        keys = g.get("keys", {})
+        times = _floats(keys.get("times", []))
+        if not times:
+            continue
+        raw = keys.get("values", [])
+        if prop in ("position", "scale"):
+            vals = [list(_vec2(v)) for v in raw]
+            if prop == "position":
+                vals = [[vx, -vy] for vx, vy in vals]
+        else:
+            deg = [float(v) for v in raw]
+            vals = [[-(math.degrees(v) if prop == "rotation" else v)] for v in deg]
+        if len(vals) != len(times):
+            raise InputError(
+                f"animation {name!r}: track {i} has {len(times)} times and {len(vals)} values",
+                file=scene.file,
+            )
+        trans = _floats(keys.get("transitions", [1.0] * len(times)))
+        interp = int(g.get("interp", 1))
+        step = int(keys.get("update", 0)) == 1 or interp == 0
+        if int(keys.get("update", 0)) == 2:
+            warnings.append(f"animation {name!r}: {tpath}: capture mode treated as continuous")
+        track = _Track(
+            times, vals, trans, interp, step, angle=prop.startswith("rotation") and interp in (3, 4)
+        )
+        ch = (index[target], _CHANNEL[prop])
+        if ch in channels:
+            warnings.append(
+                f"animation {name!r}: {tpath}: a second track of one channel; the last wins"
+            )
+        channels[ch] = (track, loop and bool(g.get("loop_wrap", True)))
+        all_times += times
+    if ignored:
+        warnings.append(
+            f"animation {name!r}: {len(ignored)} tracks ignored (not a bone's rotation, position "
+            f"or scale): {', '.join(ignored)}"
+        )
+    step_prop = props.get("step")
+    if fps is not None:
+        rate = float(fps)
+    elif step_prop and abs(1 / float(step_prop) - round(1 / float(step_prop))) < 1e-3:
+        rate = float(round(1 / float(step_prop)))
+    else:
+        rate = detect_fps(all_times)
+    tracks: dict[str, dict] = {}
+    resampled = False
+    for k, bone in enumerate(names):
+        out = {}
+        for channel in ("rotation", "translation", "scale"):
+            if (k, channel) in channels:
+                track, wrap = channels[(k, channel)]
+                keys, res = _keys(track, wrap, length, rate, channel, bind_values[k])
+                resampled |= res
+            else:
+                keys = _constant(channel, bind_values[k], pose_values[k])
+            if keys:
+                out[channel] = keys
+        if out:
+            tracks[bone] = out
+    if resampled:
+        warnings.append(
+            f"animation {name!r}: eased or cubic keys resampled at {rate:g} fps (ccm's curves "
+            "cannot say them exactly)"
+        )
+    return {
+        "format": "ccm-anim",
+        "version": 1,
+        "note": f"Imported from Godot animation {name!r}; offsets from the rest pose, y mirrored.",
+        "fps": clean(rate),
+        "duration": clean(length),
+        "tracks": tracks,
+    }
+
+
+def _offset(channel, value, bind) -> list[float]:
+    bx, by, brot, bsx, bsy = bind
+    if channel == "rotation":
+        return [float(value[0]) - brot]
+    if channel == "translation":
+        return [float(value[0]) - bx, float(value[1]) - by]
+    return [float(value[0]) / bsx, float(value[1]) / bsy]
+
+
+def _constant(channel, bind, pose):
+    x, y, rot, sx, sy = pose
+    off = _offset(
+        channel, {"rotation": [rot], "translation": [x, y], "scale": [sx, sy]}[channel], bind
+    )
+    if channel == "rotation":
+        off = [wrap_degrees(off[0])]
+        if abs(off[0]) > 1e-9:
+            return [key(0.0, off[0])]
+        return None
+    ref = 0.0 if channel == "translation" else 1.0
+    if max(abs(off[0] - ref), abs(off[1] - ref)) > 1e-9:
+        return [key(0.0, off)]
+    return None
+
+
+def _keys(track: _Track, wrap: bool, length: float, fps: float, channel, bind):
+    """ccm keys for one Godot track; (keys, whether anything was resampled)."""
+    t, v = list(track.t), [row for row in track.v]
+    curve = "step" if track.step else "linear"
+    # A looping track with wrap interpolates across the loop seam before its
+    # first key and after its last; ccm holds there, so add the seam's values.
+    if wrap and len(t) > 1:
+        gap = (length - t[-1]) + t[0]
+        if t[0] > 1e-9:
+            v0 = (
+                v[-1] if track.step or gap <= 0 else track.lerp(v[-1], v[0], (length - t[-1]) / gap)
+            )
+            t, v = [0.0] + t, [v0] + v
+        if t[-1] < length - 1e-9:
+            # continues from the last key towards the next cycle's first key
+            v1 = (
+                v[-1]
+                if track.step or gap <= 0
+                else track.lerp(v[-1], track.v[0], (length - t[-1]) / gap)
+            )
+            t, v = t + [length], v + [v1]
+    resampled = False
+    exact = track.step or (track.interp in (1, 3) and all(x == 1.0 for x in track.tr))
+    if not exact:
+        resampled = True
+        grid = sorted(
+            set(t) | {m / fps for m in range(math.ceil(t[0] * fps), math.floor(t[-1] * fps) + 1)}
+        )
+        full = track
+        v = [full.value(x) if track.t[0] <= x <= track.t[-1] else _edge(x, t, v) for x in grid]
+        t = grid
+        curve = "linear"
+    offs = [_offset(channel, row, bind) for row in v]
+    if channel == "rotation":
+        vals = [o[0] for o in offs]
+        if track.angle:
+            vals = unwrap_degrees(vals)
+        return [key(tt, a, curve) for tt, a in zip(t, vals, strict=True)], resampled
+    return [key(tt, o, curve) for tt, o in zip(t, offs, strict=True)], resampled
+
+
+def _edge(x, t, v):
+    """Value outside the original keys (the loop-seam keys added above): linear."""
+    i = int(np.clip(np.searchsorted(t, x, side="right") - 1, 0, len(t) - 2))
+    c = (x - t[i]) / (t[i + 1] - t[i]) if t[i + 1] > t[i] else 0.0
+    return np.asarray(v[i]) + c * (np.asarray(v[i + 1]) - np.asarray(v[i]))
