@@ -1,11 +1,232 @@
-"""`ccm compare RIG ANIM --methods ...`: methods side by side (stub)."""
+"""`ccm compare RIG ANIM --methods ...`: several method specs over one
+animation, side by side, with quality metrics (SPEC §5, §7).
+
+Each spec's folder is exactly what `ccm deform` writes for it (the same
+`runner.Job` two-pass run); the chunk hook of `runner.write_frames` adds, per
+chunk and without holding frames, the side-by-side frame ``OUT/compare/``, the
+metrics and, with ``--gif``, a frame of ``OUT/compare.gif``. At the end come
+``OUT/metrics.csv``, ``OUT/metrics.png`` and a summary on stdout.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
 
 import click
+import numpy as np
+
+from ccm_cli import metrics, panels, pipeline, runner
+from ccm_cli.errors import UsageError
+from ccm_cli.output import atomic_write, frame_name, frame_width
+from ccm_cli.render import encode_png
+
+CSV_HEADER = "frame,method," + ",".join(metrics.NAMES) + "\n"
+
+
+def _number(x: float) -> str:
+    """Shortest round-trip text; empty where undefined."""
+    return repr(float(x) + 0.0) if math.isfinite(x) else ""
+
+
+class CompareOutputs:
+    """Everything `compare` writes beyond the method folders, fed chunk by chunk.
+
+    Parameters
+    ----------
+    job : runner.Job, scanned
+    out : Path
+    views : list of view boxes, one per method (from `Job.scan`)
+    size : int, panel size in pixels
+    overlay, gif : bool
+    """
+
+    def __init__(self, job, out: Path, views, *, size: int, overlay: bool, gif: bool):
+        self.job = job
+        self.out = out
+        self.folder = out / "compare"
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(
+                f"cannot create output folder {str(self.folder)!r}: {exc.strerror}"
+            ) from exc
+        self.labels = [spec.text for spec in job.specs]
+        self.width = frame_width(job.count)
+        self.renderer = panels.CompareRenderer(
+            job.rig, self.labels, panels.union_box(views), size=size, overlay=overlay
+        )
+        self.metrics = metrics.Metrics(job.rig)
+        self.frames: list[np.ndarray] = []
+        self.results: list[list[metrics.FrameMetrics]] = [[] for _ in job.specs]
+        self.gif = None
+        if gif:
+            self.gif = panels.GifWriter(
+                out / "compare.gif",
+                self.renderer.width,
+                self.renderer.height,
+                job.evaluator.animator.fps,
+            )
+
+    def chunk(self, chunk, keep, positions) -> None:
+        """The `runner.write_frames` hook: metrics and compare frames of a chunk."""
+        idx = np.nonzero(keep)[0]
+        if not len(idx):
+            return
+        matches = self.metrics.matches(chunk.poses)[idx]
+        for i, pos in enumerate(positions):
+            self.results[i].append(self.metrics.measure(pos[idx], matches))
+        self.frames.append(chunk.frames[idx])
+        segments = self.job.rig.skeleton.segments(chunk.world)
+        for i in idx:
+            frame = int(chunk.frames[i])
+            rgb = self.renderer.rgb([pos[i] for pos in positions], segments[i], frame)
+            atomic_write(self.folder / frame_name(frame, self.width, "png"), encode_png(rgb))
+            if self.gif is not None:
+                self.gif.write(rgb)
+
+    def abort(self) -> None:
+        if self.gif is not None:
+            self.gif.abort()
+
+    def finish(self) -> list[metrics.Summary]:
+        """Write metrics.csv, metrics.png and the GIF; return the summaries."""
+        if self.gif is not None:
+            self.gif.close()
+        frames = np.concatenate(self.frames) if self.frames else np.zeros(0, dtype=np.int64)
+        joined = [
+            {name: np.concatenate([getattr(m, name) for m in chunks]) for name in metrics.NAMES}
+            for chunks in self.results
+        ]
+        rows = [CSV_HEADER]
+        for f, frame in enumerate(frames.tolist()):
+            for label, values in zip(self.labels, joined, strict=True):
+                rows.append(
+                    f"{frame},{_csv_field(label)},"
+                    f"{_number(values['area_ratio'][f])},{_number(values['perimeter_ratio'][f])},"
+                    f"{'true' if values['simple'][f] else 'false'},"
+                    f"{_number(values['edge_distortion'][f])},"
+                    f"{_number(values['sample_error'][f])}\n"
+                )
+        atomic_write(self.out / "metrics.csv", "".join(rows).encode())
+        series = [{**v, "simple": v["simple"].astype(np.float64)} for v in joined]
+        atomic_write(self.out / "metrics.png", panels.metrics_png(frames, self.labels, series))
+        return [
+            metrics.summarize(spec.text, spec.name, self.job.rig, chunks)
+            for spec, chunks in zip(self.job.specs, self.results, strict=True)
+        ]
+
+
+def _csv_field(text: str) -> str:
+    if any(c in text for c in ',"\n'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+def summary_table(summaries: list[metrics.Summary]) -> str:
+    """The end-of-run table: one row per method spec."""
+
+    def num(x: float, fmt: str = ".4f") -> str:
+        return format(x, fmt) if math.isfinite(x) else "-"
+
+    head = (
+        "method",
+        "worst area",
+        "mean area",
+        "not simple",
+        "worst sample error",
+        "sampled positions",
+    )
+    rows = [
+        (
+            s.spec,
+            num(s.worst_area),
+            num(s.mean_area),
+            f"{s.not_simple}/{s.frames}",
+            num(s.worst_sample_error, ".4g"),
+            str(s.input_positions),
+        )
+        for s in summaries
+    ]
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+
+    def line(cells) -> str:
+        first = cells[0].ljust(widths[0])
+        rest = "  ".join(c.rjust(w) for c, w in zip(cells[1:], widths[1:], strict=True))
+        return f"{first}  {rest}"
+
+    return "\n".join([line(head), *(line(r) for r in rows)])
+
+
+def _specs(text: str) -> list:
+    items = [t.strip() for t in text.split(",")]
+    if any(not t for t in items):
+        raise UsageError(f"--methods {text!r}: expected comma-separated method specs")
+    return pipeline.parse_specs(items)
 
 
 @click.command("compare")
 @click.argument("rig", type=click.Path(dir_okay=False))
 @click.argument("anim", type=click.Path(dir_okay=False))
-def command(rig, anim):
-    """Compare deformation methods side by side, with quality metrics."""
-    raise click.UsageError("ccm compare is not implemented yet")
+@click.option(
+    "--methods",
+    default="lbs,psd,ccm",
+    show_default=True,
+    help="Comma-separated method specs, e.g. lbs,dqs,ccm:tension=0.5,ccm.",
+)
+@click.option("-o", "--out", default="ccm-out", show_default=True, help="Output folder.")
+@click.option(
+    "--format",
+    "fmt",
+    default="svg,png,csv",
+    show_default=True,
+    help="Outputs per method, any of svg, png, csv, npy.",
+)
+@click.option(
+    "--frames", default=None, help="Frames A:B to write (A <= n < B); either side optional."
+)
+@click.option(
+    "--size", default=512, show_default=True, type=int, help="PNG size per panel (longer side, px)."
+)
+@click.option(
+    "--overlay", is_flag=True, help="Draw every method's outline on one panel, one colour each."
+)
+@click.option("--gif", is_flag=True, help="Also write OUT/compare.gif of the compare frames.")
+def command(rig, anim, methods, out, fmt, frames, size, overlay, gif):
+    """Compare deformation methods on RIG and ANIM, side by side, with metrics.
+
+    Writes each spec's frames as `ccm deform` does (OUT/<label>/), the methods
+    side by side at one scale in OUT/compare/frame_NNNNN.png, OUT/metrics.csv
+    (area and perimeter ratios, simplicity, edge distortion and sample error
+    per frame and method), OUT/metrics.png, and with --gif OUT/compare.gif of
+    the frames written. Prints a summary per method at the end.
+    """
+    specs = _specs(methods)
+    formats_ = runner.parse_formats(fmt)
+    if not 16 <= size <= 8192:
+        raise UsageError(f"--size {size}: expected a PNG size from 16 to 8192 pixels")
+    job = runner.Job(rig, anim, specs, warn=_warn)
+    frame_range = runner.parse_frames(frames, job.count)
+    out = Path(out)
+    runner.check_outputs_apart(out, [s.label for s in specs] + ["compare"], [rig, anim])
+    show = runner.show_progress()
+    views = job.scan(show=show)
+    outputs = CompareOutputs(job, out, views, size=size, overlay=overlay, gif=gif)
+    try:
+        runner.write_frames(
+            job, out, views, formats_, frame_range, size=size, show=show, extra=outputs.chunk
+        )
+        summaries = outputs.finish()
+    except BaseException:
+        outputs.abort()
+        raise
+    start, stop = frame_range
+    click.echo(summary_table(summaries))
+    click.echo(
+        f"ccm: compared {len(specs)} methods over frames {start} to {stop - 1}; wrote {out}",
+        err=True,
+    )
+
+
+def _warn(message: str) -> None:
+    click.echo(f"ccm: warning: {message}", err=True)
