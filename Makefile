@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint format bench clean
+.PHONY: install demo test lint format bench baseline clean
 
 install: $(STAMP)
 
@@ -32,6 +32,10 @@ format: install
 
 bench: install
 	$(BIN)/python bench/bench.py
+
+# Regenerate the golden frames in tests/baseline/ after an intended change.
+baseline: install
+	$(BIN)/python tests/golden.py
 
 clean:
 	rm -rf $(VENV) demo-out ccm-out .pytest_cache

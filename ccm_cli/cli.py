@@ -5,10 +5,12 @@ library and map every `CcmError` to one line on stderr and exit status 2, in
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from pathlib import Path
 
 import click
+import numpy as np
 
 from ccm_cli import __version__, formats, pipeline, runner
 from ccm_cli.commands import check as check_cmd
@@ -58,7 +60,14 @@ def _size(value: int) -> int:
 @click.option(
     "--size", default=512, show_default=True, type=int, help="PNG size (longer side, px)."
 )
-def deform(rig, anim, out, spec, fmt, frames, size):
+@click.option(
+    "--jobs",
+    "-j",
+    default=None,
+    type=click.IntRange(min=1),
+    help="Worker processes drawing SVG/PNG/CSV frames [default: the number of cores].",
+)
+def deform(rig, anim, out, spec, fmt, frames, size, jobs):
     """Deform RIG by the animation ANIM with one method and write its frames.
 
     Writes OUT/<label>/frame_NNNNN.svg|png|csv (and vertices.npy), where the
@@ -73,7 +82,9 @@ def deform(rig, anim, out, spec, fmt, frames, size):
     runner.check_outputs_apart(out, [s.label for s in specs], [rig, anim])
     show = runner.show_progress()
     views = job.scan(show=show)
-    folders = runner.write_frames(job, out, views, formats_, frame_range, size=size, show=show)
+    folders = runner.write_frames(
+        job, out, views, formats_, frame_range, size=size, show=show, jobs=jobs
+    )
     start, stop = frame_range
     click.echo(f"ccm: wrote frames {start} to {stop - 1} of {spec} to {folders[0]}", err=True)
 
@@ -127,12 +138,38 @@ cli.add_command(check_cmd.command)
 cli.add_command(import_cmd.command)
 
 
+class _Interrupted(BaseException):
+    """SIGINT, raised as an exception click does not catch: click turns a
+    KeyboardInterrupt into Abort after printing a blank line, a second line on
+    stderr where the contract promises one."""
+
+
+def _on_sigint(signum, frame):
+    raise _Interrupted
+
+
+def _interrupted() -> None:
+    # On a terminal the ^C echo ends the line; in a log it does not need to.
+    lead = "\n" if sys.stderr.isatty() else ""
+    click.echo(f"{lead}ccm: interrupted", err=True)
+    sys.exit(130)
+
+
 def main(argv=None) -> None:
     """Entry point: run the CLI, turning errors into exit statuses
     (0 ok, 1 differences found by `check`, 2 bad input/usage/I-O, 130 interrupted)."""
     try:
+        previous = signal.signal(signal.SIGINT, _on_sigint)
+    except ValueError:  # not the main thread: leave SIGINT to Python
+        previous = None
+    try:
         # Without standalone mode click returns a command's ctx.exit(code).
-        status = cli.main(args=argv, prog_name="ccm", standalone_mode=False)
+        # Floating-point warnings would add lines to the one-line error
+        # contract; every frame is checked for finite positions instead.
+        with np.errstate(all="ignore"):
+            status = cli.main(args=argv, prog_name="ccm", standalone_mode=False)
+    except _Interrupted:
+        _interrupted()
     except CcmError as exc:
         click.echo(f"ccm: {exc}", err=True)
         sys.exit(exc.exit_code)
@@ -141,15 +178,14 @@ def main(argv=None) -> None:
     except click.ClickException as exc:
         exc.show()
         sys.exit(2)
-    except click.exceptions.Abort:
-        click.echo("ccm: interrupted", err=True)
-        sys.exit(130)
-    except KeyboardInterrupt:
-        click.echo("ccm: interrupted", err=True)
-        sys.exit(130)
+    except (click.exceptions.Abort, KeyboardInterrupt):
+        _interrupted()
     except OSError as exc:
         click.echo(f"ccm: {exc.filename or ''}: {exc.strerror or exc}", err=True)
         sys.exit(2)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     sys.exit(status if isinstance(status, int) else 0)
 
 

@@ -23,6 +23,7 @@ import json
 import math
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -37,7 +38,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from ccm_cli import tol
+from ccm_cli import limits, tol
 from ccm_cli.errors import AnimError, InputError, RigError, json_path
 
 RIG_FORMAT = "ccm-rig"
@@ -50,6 +51,9 @@ ANIM_SCHEMA_FILE = SCHEMA_DIR / "anim.schema.json"
 
 # Error types raised by the validators below; their message is already final.
 _OWN_ERROR = "ccm"
+
+
+_LINE_BREAKS = {c: f"\\u{c:04x}" for c in (0x85, 0x2028, 0x2029)}
 
 
 def _describe(value: Any) -> str:
@@ -72,7 +76,9 @@ def _describe(value: Any) -> str:
         text = str(value) if abs(value) < 10**30 else f"an integer of {len(str(abs(value)))} digits"
         return text
     if isinstance(value, str):
-        text = json.dumps(value, ensure_ascii=False)
+        # JSON escapes, and also the characters that end a line outside JSON
+        # (NEL, U+2028, U+2029): a message is one line on stderr.
+        text = json.dumps(value, ensure_ascii=False).translate(_LINE_BREAKS)
         return text if len(text) <= 60 else text[:56] + '..."'
     return type(value).__name__
 
@@ -391,7 +397,7 @@ def _duplicate_keys(value: Any, loc: tuple = ()) -> list[Problem]:
         value, loc = stack.pop()
         if isinstance(value, dict):
             for key in getattr(value, "duplicates", ()):
-                found.append((loc, f'key "{key}" is given more than once'))
+                found.append((loc, f"key {_describe(key)} is given more than once"))
             stack.extend((v, (*loc, k)) for k, v in reversed(value.items()))
         elif isinstance(value, list):
             stack.extend((v, (*loc, i)) for i, v in reversed(list(enumerate(value))))
@@ -405,11 +411,18 @@ def _file_name(path) -> str:
 def _read_json(path, error: type[InputError]) -> tuple[Any, list[InputError]]:
     """Parse a JSON file; on failure return ``(None, [the error])``."""
     file = _file_name(path)
+    max_bytes = int(limits.FILE_MB.value() * 1e6)
     try:
         with open(path, "rb") as fh:
-            raw = fh.read()
+            size = os.fstat(fh.fileno()).st_size
+            # Refuse before reading; read one byte more than allowed for pipes,
+            # whose size fstat does not know.
+            raw = fh.read(max_bytes + 1) if size <= max_bytes else b""
     except OSError as exc:
         return None, [error(f"cannot read file: {exc.strerror or exc}", file=file)]
+    if size > max_bytes or len(raw) > max_bytes:
+        got = f"{size / 1e6:.4g} MB" if size > max_bytes else f"more than {max_bytes / 1e6:g} MB"
+        return None, [error("file of " + limits.FILE_MB.message(None, shown=got), file=file)]
     if raw.startswith(codecs.BOM_UTF8):
         raw = raw[len(codecs.BOM_UTF8) :]
     try:
@@ -425,8 +438,14 @@ def _read_json(path, error: type[InputError]) -> tuple[Any, list[InputError]]:
     except json.JSONDecodeError as exc:
         where = f"line {exc.lineno} column {exc.colno}"
         return None, [error(f"invalid JSON: {exc.msg}", file=file, path=where)]
-    except (ValueError, RecursionError) as exc:  # over-long integers, absurd nesting
-        return None, [error(f"invalid JSON: {exc}", file=file)]
+    except RecursionError:
+        message = (
+            "invalid JSON: arrays or objects nested too deeply (ccm reads a few hundred levels)"
+        )
+        return None, [error(message, file=file)]
+    except ValueError:  # an integer too long for Python to convert
+        digits = sys.get_int_max_str_digits()
+        return None, [error(f"invalid JSON: an integer of more than {digits} digits", file=file)]
 
 
 # ---------------------------------------------------------------------------
@@ -439,8 +458,10 @@ def _header(data: Any, fmt: str) -> list[Problem]:
     if "format" not in data:
         return [(("format",), f'missing required field, expected "{fmt}"')]
     if data["format"] != fmt:
-        other = {RIG_FORMAT: "a rig", ANIM_FORMAT: "an animation"}.get(data["format"])
-        hint = f" (this is {other} file)" if isinstance(data["format"], str) and other else ""
+        kinds = {RIG_FORMAT: "a rig", ANIM_FORMAT: "an animation"}
+        # The value may be any JSON, an unhashable array or object among them.
+        other = kinds.get(data["format"]) if isinstance(data["format"], str) else None
+        hint = f" (this is {other} file)" if other else ""
         return [(("format",), f'expected "{fmt}", got {_describe(data["format"])}{hint}')]
     version = data.get("version")
     if "version" not in data:
@@ -448,6 +469,72 @@ def _header(data: Any, fmt: str) -> list[Problem]:
     if isinstance(version, bool) or not isinstance(version, int) or version != VERSION:
         return [(("version",), f"expected {VERSION}, got {_describe(version)}")]
     return []
+
+
+# ---------------------------------------------------------------------------
+# Limits (`limits.py`): sizes before the models are built, magnitudes after.
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _limit_problems(data: dict, fmt: str) -> list[Problem]:
+    found: list[Problem] = []
+    if fmt == ANIM_FORMAT:
+        fps, duration = data.get("fps"), data.get("duration")
+        if not (_is_number(fps) and _is_number(duration)):
+            return found  # pydantic will say what is wrong
+        try:
+            fps, duration = float(fps), float(duration)
+        except OverflowError:  # an integer beyond float range: pydantic refuses it
+            return found
+        if not (math.isfinite(fps) and math.isfinite(duration) and fps > 0 and duration >= 0):
+            return found
+        product = duration * fps  # may overflow to inf
+        count = math.floor(product + 0.5) + 1 if math.isfinite(product) else math.inf
+        if limits.FRAMES.exceeded(count):
+            shown = (
+                f"{count} frames" if math.isfinite(count) else "more than 1e308 frames"
+            ) + f" (duration {_num(duration)} s at {_num(fps)} fps)"
+            found.append((("duration",), limits.FRAMES.message(count, shown=shown)))
+        return found
+    bones, parts, poses = data.get("bones"), data.get("parts"), data.get("poses")
+    n_bones = len(bones) if isinstance(bones, list) else 0
+    n_vertices = 0
+    for part in parts if isinstance(parts, list) else ():
+        if isinstance(part, dict):
+            for key in ("outline", "interior"):
+                if isinstance(part.get(key), list):
+                    n_vertices += len(part[key])
+    if limits.BONES.exceeded(n_bones):
+        found.append((("bones",), limits.BONES.message(n_bones)))
+    if limits.VERTICES.exceeded(n_vertices):
+        found.append((("parts",), limits.VERTICES.message(n_vertices)))
+    if not found and limits.WEIGHTS.exceeded(n_vertices * n_bones):
+        entries = n_vertices * n_bones
+        shown = f"{n_vertices} vertices × {n_bones} bones = {entries} weight entries"
+        found.append((("parts",), limits.WEIGHTS.message(entries, shown=shown)))
+    if isinstance(poses, dict) and limits.POSES.exceeded(len(poses)):
+        found.append((("poses",), limits.POSES.message(len(poses))))
+    return found
+
+
+def _magnitude_problems(data: Any) -> list[Problem]:
+    """Numbers larger in absolute value than `limits.MAGNITUDE`."""
+    found: list[Problem] = []
+    bound = limits.MAGNITUDE.value()
+    stack = [(data, ())]
+    while stack:
+        value, loc = stack.pop()
+        if isinstance(value, dict):
+            stack.extend((v, (*loc, k)) for k, v in reversed(value.items()))
+        elif isinstance(value, list | tuple):
+            stack.extend((v, (*loc, i)) for i, v in reversed(list(enumerate(value))))
+        elif _is_number(value) and not abs(value) <= bound:
+            shown = f"a number of size {_describe(abs(value))}"
+            found.append((loc, limits.MAGNITUDE.message(value, shown=shown)))
+    return found
 
 
 # ---------------------------------------------------------------------------
@@ -468,9 +555,9 @@ def _translate(err: dict) -> Problem:
     if kind == _OWN_ERROR:
         return loc, ctx.get("message", err["msg"])
     if kind == "missing":
-        return loc[:-1], f'missing required field "{loc[-1]}"'
+        return loc[:-1], f"missing required field {_describe(str(loc[-1]))}"
     if kind == "extra_forbidden":
-        return loc[:-1], f'unknown field "{loc[-1]}"'
+        return loc[:-1], f"unknown field {_describe(str(loc[-1]))}"
     simple = {
         "float_type": "a number",
         "int_type": "an integer",
@@ -539,7 +626,7 @@ def _bone_problems(rig: Rig) -> list[Problem]:
             found.append(
                 (
                     ("bones", i, "name"),
-                    f'duplicate bone name "{bone.name}" (also bones[{index[bone.name]}])',
+                    f"duplicate bone name {_describe(bone.name)} (also bones[{index[bone.name]}])",
                 )
             )
         else:
@@ -574,7 +661,10 @@ def _weight_problems(weights: dict[str, float], loc: tuple, bones: set[str]) -> 
     found: list[Problem] = [
         ((*loc, name), _unknown("bone", name, bones)) for name in weights if name not in bones
     ]
-    total = math.fsum(weights.values())
+    try:
+        total = math.fsum(weights.values())
+    except OverflowError:  # weights near the float range, under a raised CCM_MAX_MAGNITUDE
+        total = math.inf
     if abs(total - 1) > tol.WEIGHT_SUM:
         found.append((loc, f"weights sum to {_num(total)}, expected 1"))
     return found
@@ -590,7 +680,7 @@ def _part_problems(rig: Rig) -> list[Problem]:
             found.append(
                 (
                     (*at, "name"),
-                    f'duplicate part name "{part.name}" (also parts[{seen[part.name]}])',
+                    f"duplicate part name {_describe(part.name)} (also parts[{seen[part.name]}])",
                 )
             )
         else:
@@ -616,7 +706,7 @@ def _part_problems(rig: Rig) -> list[Problem]:
                 found.append(
                     (
                         (*at, "clusters", c, "name"),
-                        f'duplicate cluster name "{cluster.name}" '
+                        f"duplicate cluster name {_describe(cluster.name)} "
                         f"(also parts[{p}].clusters[{clusters[cluster.name]}])",
                     )
                 )
@@ -697,7 +787,10 @@ def _sample_problems(rig: Rig, field: str) -> list[Problem]:
                         continue
                     if vertex not in clustered:
                         found.append(
-                            (where, f'vertex {vertex} is in no cluster of part "{part.name}"')
+                            (
+                                where,
+                                f"vertex {vertex} is in no cluster of part {_describe(part.name)}",
+                            )
                         )
                         continue
                 elif vertex >= part.n_vertices:
@@ -709,8 +802,8 @@ def _sample_problems(rig: Rig, field: str) -> list[Problem]:
                 found.append(
                     (
                         where,
-                        f'vertex {vertex} of part "{sample.part}" in pose "{sample.pose}" '
-                        f"is already given at {json_path(seen[triple])}",
+                        f"vertex {vertex} of part {_describe(sample.part)} in pose "
+                        f"{_describe(sample.pose)} is already given at {json_path(seen[triple])}",
                     )
                 )
             else:
@@ -758,9 +851,16 @@ def _check(data: Any, model, fmt: str, semantics, error, file: str):
     problems = _header(data, fmt)
     if problems:
         return None, _errors(problems, error, file)
+    # Counts before the models are built: a file of ten million vertices is
+    # refused before pydantic spends minutes and gigabytes on it.
+    problems = _limit_problems(data, fmt)
+    if problems:
+        return None, _errors(problems, error, file)
     problems = _duplicate_keys(data)
     value, shape = _validate(model, data)
     problems += shape
+    if value is not None and not problems:
+        problems += _magnitude_problems(data)
     if value is not None and not problems:
         problems += semantics(value)
     return (None if problems else value), _errors(problems, error, file)

@@ -130,16 +130,22 @@ class RigData:
             )
 
         bind = skeleton.bind_world()
-        singular = transforms.is_singular(bind) & np.any(weights > 0, axis=0)
+        degenerate = transforms.is_singular(bind)
+        singular = degenerate & np.any(weights > 0, axis=0)
         if np.any(singular):
             j = int(np.nonzero(singular)[0][0])
+            why = _zero_scale(skeleton, j)
             raise RigError(
-                f"bone {skeleton.names[j]!r} has a singular bind matrix (a bind scale of 0?); "
+                f"bone {skeleton.names[j]!r} has a singular bind matrix ({why}); "
                 "expected an invertible bind pose for a bone that carries weight",
                 file=file,
                 path=f"bones[{order[j]}]",
             )
-        bind_inv = transforms.inverse_affine(bind)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bind_inv = transforms.inverse_affine(bind)
+        # A bone without weight may have a singular bind (a helper scaled to 0):
+        # its inverse is never used, but NaN times a zero weight is still NaN.
+        bind_inv[degenerate] = 0.0
 
         poses, pose_channels = {}, {}
         for name, channels in rig.poses.items():
@@ -206,6 +212,19 @@ class RigData:
     def named_poses(self, names) -> Poses:
         """The named poses stacked, one frame each."""
         return Poses.stack([self.poses[n] for n in names])
+
+
+def _zero_scale(skeleton: Skeleton, j: int) -> str:
+    """Why bone ``j``'s bind matrix is singular: its own scale or an ancestor's."""
+    b = j
+    while b >= 0:
+        if not np.all(np.abs(skeleton.scale[b]) > 0):
+            scale = "[" + ", ".join(f"{float(v):g}" for v in skeleton.scale[b]) + "]"
+            if b == j:
+                return f"its bind scale is {scale}"
+            return f"its ancestor {skeleton.names[b]!r} has bind scale {scale}"
+        b = int(skeleton.parent[b])
+    return "a bind scale of 0, or too small?"
 
 
 def _skeleton(rig) -> tuple[Skeleton, list]:

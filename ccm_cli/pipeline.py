@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -18,12 +19,17 @@ from ccm_cli import formats, splines
 from ccm_cli.errors import InputError, UsageError
 from ccm_cli.keyframes import Channel
 from ccm_cli.methods import REGISTRY, SETTING_TYPES, Chunk, Method
+from ccm_cli.methods.lbs import Skinning
 from ccm_cli.model import RigData
 from ccm_cli.skeleton import Poses
 
 #: Vertex-frames per chunk (positions of one method: 16 MiB of float64).
 CHUNK_VERTEX_FRAMES = 1 << 20
 MAX_CHUNK_FRAMES = 256
+#: Frames whose poses are sampled in one call. Keyframe sampling is elementwise
+#: in time (each frame's bits are its own), and its Python overhead per call
+#: dominates at small chunks, so poses are sampled for many chunks at once.
+POSE_BLOCK_FRAMES = 4096
 
 _CHOICES = {
     "parameterization": tuple(splines.ALPHA),
@@ -203,12 +209,28 @@ class Evaluator:
     def chunk_size(self) -> int:
         return chunk_frames(self.rig.n)
 
+    @cached_property
+    def skinning(self) -> Skinning:
+        return Skinning(self.rig.weights, self.rig.rest)
+
+    def _poses(self, start: int, stop: int):
+        """Yield ``(frames, keep, poses)`` per aligned chunk, poses sampled in
+        blocks of whole chunks (`POSE_BLOCK_FRAMES`)."""
+        size = self.chunk_size
+        block = max(size, POSE_BLOCK_FRAMES - POSE_BLOCK_FRAMES % size)
+        first = start - start % size
+        for lo in range(first, stop, block):
+            hi = min(lo + block, stop - (stop - first) % -size, self.count)
+            poses = self.animator.poses(np.arange(lo, hi))
+            for frames, keep in chunks(self.count, max(start, lo), min(stop, hi), size):
+                yield frames, keep, poses[frames[0] - lo : frames[-1] + 1 - lo]
+
     def run(self, start: int = 0, stop: int | None = None):
         """Yield ``(chunk, keep, positions)`` per chunk, positions one (F, n, 2)
         array per method, with every method's preconditions checked."""
         stop = self.count if stop is None else stop
-        for frames, keep in chunks(self.count, start, stop, self.chunk_size):
-            chunk = Chunk(self.rig, self.animator.poses(frames), frames)
+        for frames, keep, poses in self._poses(start, stop):
+            chunk = Chunk(self.rig, poses, frames, skinning=self.skinning)
             out = []
             for method in self.methods:
                 try:
@@ -222,6 +244,10 @@ class Evaluator:
             yield chunk, keep, out
 
     def _check_finite(self, method, chunk, positions) -> None:
+        # One sum is ~10x cheaper than isfinite over the array, and is finite
+        # whenever every term is (short of overflow, which the full test then clears).
+        if np.isfinite(np.sum(positions)):
+            return
         finite = np.isfinite(positions).all(axis=-1)
         if finite.all():
             return

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ccm_cli import tol
 from ccm_cli.errors import InputError
 from ccm_cli.skeleton import Poses
 
@@ -130,7 +131,22 @@ class RBF:
         phi = np.exp(-((dist / sigma) ** 2))
         reg = np.full(len(points), float(rbf_regularization))
         reg[0] = 0.0
-        solve = np.linalg.inv(phi + np.diag(reg))
+        system = phi + np.diag(reg)
+        # Distinct poses can still make Phi singular to working precision: poses
+        # very close for their width, or a width so large that every phi is 1.
+        # Its inverse would then turn the samples into huge, meaningless weights.
+        condition = float(np.linalg.cond(system)) if np.all(np.isfinite(system)) else np.inf
+        if not condition <= tol.RBF_CONDITION:
+            np.fill_diagonal(dist, np.inf)
+            k, l = sorted(int(i) for i in np.unravel_index(np.argmin(dist), dist.shape))
+            raise InputError(
+                f"the pose-space interpolation is singular to working precision (condition "
+                f"number {condition:.3g}, over {tol.RBF_CONDITION:.0e}) with rbf_width "
+                f"{sigma:.6g}: the closest poses, {labels[k]} and {labels[l]}, are "
+                f"{dist[k, l]:.3g} apart; expected sample poses farther apart for that width "
+                "(set a smaller rbf_width, or rbf_regularization > 0)"
+            )
+        solve = np.linalg.inv(system)
         return cls(space, points, sigma, solve)
 
     def weights(self, poses: Poses) -> np.ndarray:

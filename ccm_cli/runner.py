@@ -11,6 +11,7 @@ keeps memory bounded where holding all frames would not.
 
 from __future__ import annotations
 
+import mmap
 import os
 import sys
 from contextlib import contextmanager
@@ -20,9 +21,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ccm_cli import pipeline, render
+from ccm_cli import parallel, pipeline, render
 from ccm_cli.errors import UsageError
-from ccm_cli.output import CsvWriter, NpyWriter, atomic_write, frame_name, frame_width
+from ccm_cli.output import NpyWriter, frame_width
 
 FORMATS = ("svg", "png", "csv", "npy")
 
@@ -153,10 +154,13 @@ def write_frames(
     size: int = 512,
     show: bool = False,
     extra=None,
+    jobs: int | None = None,
 ) -> list[Path]:
     """Pass two: write the frames ``A <= n < B`` of every method into
     ``out/<label>/``. ``extra(chunk, keep, positions)`` is called per chunk for
-    outputs spanning methods (compare). Returns the method folders."""
+    outputs spanning methods (compare). ``jobs`` worker processes draw the
+    SVG/PNG/CSV frames (default: one per core; 1 draws in-process, as do runs
+    too short to repay starting workers). Returns the method folders."""
     rig = job.rig
     start, stop = frames
     width = frame_width(job.count)
@@ -170,11 +174,17 @@ def write_frames(
                 f"cannot create output folder {str(folder)!r}: {exc.strerror}"
             ) from exc
         folders.append(folder)
-    renderers = [
-        render.FrameRenderer(rig.parts, rig.kinds, view, size=size, title=spec.text)
-        for spec, view in zip(job.specs, views, strict=True)
-    ]
-    csv = CsvWriter(rig.parts) if "csv" in formats else None
+    jobs = parallel.default_jobs() if jobs is None else max(1, int(jobs))
+    framed = [f for f in formats if f in parallel.FRAME_FORMATS]
+    writer = parallel.FrameWriter(
+        parallel.renderers_for(job, views, size) if framed else [None] * len(folders),
+        folders,
+        rig.parts,
+        framed,
+        width,
+    )
+    files = (stop - start) * len(folders) if framed else 0
+    pooled = jobs > 1 and parallel.worth_a_pool(files, framed, rig.n, size)
     npys = []
     if "npy" in formats:
         name = (
@@ -183,35 +193,73 @@ def write_frames(
             else (f"vertices_{start:0{width}d}-{stop:0{width}d}.npy")
         )
         npys = [NpyWriter(folder / name, stop - start, rig.n) for folder in folders]
+    per_frame = max(1, len(folders)) if framed else 1
     try:
         with progress(stop - start, "writing", show) as bar:
-            for chunk, keep, positions in job.evaluator.run(start, stop):
-                segments = rig.skeleton.segments(chunk.world)
-                idx = np.nonzero(keep)[0]
-                for folder, renderer, pos, npy in zip(
-                    folders, renderers, positions, npys or [None] * len(folders), strict=True
-                ):
-                    if npy is not None:
-                        npy.write(int(chunk.frames[idx[0]]) - start, pos[idx])
-                    for i in idx:
-                        frame = int(chunk.frames[i])
-                        if "svg" in formats:
-                            data = renderer.svg(pos[i], segments[i], frame=frame)
-                            atomic_write(folder / frame_name(frame, width, "svg"), data)
-                        if "png" in formats:
-                            data = renderer.png(pos[i], segments[i], frame=frame)
-                            atomic_write(folder / frame_name(frame, width, "png"), data)
-                        if csv is not None:
-                            atomic_write(
-                                folder / frame_name(frame, width, "csv"), csv.encode(pos[i])
-                            )
-                if extra is not None:
-                    extra(chunk, keep, positions)
-                bar.update(len(idx))
+            if pooled:
+                # Frames count as written when a worker has written them, for every method.
+                counted = {"files": 0, "shown": 0}
+
+                def done(k: int) -> None:
+                    counted["files"] += k
+                    whole = counted["files"] // per_frame
+                    bar.update(whole - counted["shown"])
+                    counted["shown"] = whole
+
+                with parallel.RenderPool(writer, jobs, done) as pool:
+                    _pass_two(job, start, stop, npys, framed, pool.submit, extra, None)
+            else:
+                _pass_two(job, start, stop, npys, framed, writer.write, extra, bar)
         for npy in npys:
             npy.close()
     except BaseException:
         for npy in npys:
             npy.abort()
+        parallel.remove_temporaries(folders, [os.getpid()])
         raise
     return folders
+
+
+#: Bytes of written npy frames after which their pages are handed back to the OS.
+NPY_RELEASE_BYTES = 64 << 20
+
+
+def _release(npy: NpyWriter, frames_done: int) -> None:
+    """Flush the memory-mapped npy and drop its written pages from this
+    process: otherwise every page of the output stays resident and the RSS
+    grows with the animation (1.7 GB for 5,000 frames of 20,000 vertices)."""
+    array = getattr(npy, "array", None)
+    mm = getattr(array, "_mmap", None)
+    if mm is None or not hasattr(mm, "madvise") or not hasattr(mmap, "MADV_DONTNEED"):
+        return
+    # np.memmap maps from the allocation granule holding the data's offset.
+    offset = getattr(array, "offset", 0) % mmap.ALLOCATIONGRANULARITY
+    end = offset + frames_done * array.shape[1] * 2 * array.itemsize
+    released = getattr(npy, "_released", 0)
+    end -= end % mmap.PAGESIZE
+    if end - released < NPY_RELEASE_BYTES:
+        return
+    array.flush()
+    mm.madvise(mmap.MADV_DONTNEED, released, end - released)
+    npy._released = end
+
+
+def _pass_two(job, start, stop, npys, framed, write, extra, bar) -> None:
+    """Evaluate the chunks of ``start <= n < stop`` and hand each method's
+    kept frames to ``write(method, frames, positions, segments)``."""
+    rig = job.rig
+    for chunk, keep, positions in job.evaluator.run(start, stop):
+        idx = np.nonzero(keep)[0]
+        segments = rig.skeleton.segments(chunk.world[idx]) if framed else None
+        for m, pos in enumerate(positions):
+            kept = pos[idx]
+            if npys:
+                first = int(chunk.frames[idx[0]]) - start
+                npys[m].write(first, kept)
+                _release(npys[m], first + len(idx))
+            if framed:
+                write(m, chunk.frames[idx], kept, segments)
+        if extra is not None:
+            extra(chunk, keep, positions)
+        if bar is not None:
+            bar.update(len(idx))

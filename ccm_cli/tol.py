@@ -12,3 +12,5 @@ SINGULAR = 1e-12
 POSE_MATCH = 1e-9
 #: DQS: the linear part of a relative motion must be a rotation within this.
 RIGID_MOTION = 1e-9
+#: Pose-space RBF: the system (Phi + lambda D) is singular above this condition number.
+RBF_CONDITION = 1e12

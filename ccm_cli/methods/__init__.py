@@ -28,23 +28,29 @@ SETTING_TYPES = {
 
 class Chunk:
     """A batch of frames: their poses, world matrices and the skinning
-    matrices ``W_j B_j^-1``; LBS positions computed once and shared."""
+    matrices ``W_j B_j^-1``; LBS positions computed once and shared.
 
-    def __init__(self, rig: RigData, poses: Poses, frames: np.ndarray):
+    ``skinning`` is the rig's `lbs.Skinning` (built once per rig by the
+    evaluator); without it one is built for this chunk.
+    """
+
+    def __init__(self, rig: RigData, poses: Poses, frames: np.ndarray, *, skinning=None):
         self.rig = rig
         self.poses = poses
         self.frames = frames
         self.world = rig.skeleton.world(poses)
         self.skin = transforms.matmul(self.world, rig.bind_inv)
+        self._skinning = skinning
 
     def __len__(self) -> int:
         return len(self.poses)
 
     @cached_property
     def lbs(self) -> np.ndarray:
-        from ccm_cli.methods.lbs import skin_points
+        from ccm_cli.methods.lbs import Skinning
 
-        return skin_points(self.rig.weights, self.rig.rest, self.skin)
+        skinning = self._skinning or Skinning(self.rig.weights, self.rig.rest)
+        return skinning(self.skin)
 
 
 class Method:

@@ -17,7 +17,7 @@ import numpy as np
 
 from ccm_cli import splines, tol, transforms
 from ccm_cli.errors import InputError
-from ccm_cli.geometry import closed_edge_lengths, mean_value_coordinates
+from ccm_cli.geometry import mean_value_coordinates
 from ccm_cli.layout import CLUSTER, RIGID
 from ccm_cli.methods import Chunk, Method, register
 from ccm_cli.posespace import sample_rbf
@@ -35,6 +35,9 @@ class _Outline:
     pos, pos_a, pos_b : (r,) int, positions along the outline counted from
         fixed[0]: of the free vertex and of its segment's ends (pos_b may be n_out)
     u_bind : (r,) float, bind arc-length fraction
+    basis : (r, 8) float, Hermite basis and derivative at ``u_bind``
+    segments : (S,) int, the segments that hold free vertices; which : (r,) int into them
+    near : (S, 4) int, fixed-vertex numbers a-1, a, a+1, a+2 (mod m) per segment
     offset : (r, 2) float, bind offset from the bind spline in its (T_B, N_B) frame
     tangent_bind : (r, 2) float, T_B
     """
@@ -48,6 +51,10 @@ class _Outline:
     u_bind: np.ndarray
     offset: np.ndarray
     tangent_bind: np.ndarray
+    basis: np.ndarray | None = None
+    segments: np.ndarray | None = None
+    which: np.ndarray | None = None
+    near: np.ndarray | None = None
 
 
 @register
@@ -115,12 +122,26 @@ class CCM(Method):
         d = np.where(uses[..., None], sample_local - bind_local, 0.0)
         self.delta = np.zeros((len(names), len(self.vertices), len(self.bones), 2))
         self.delta[row, col] = d
+        # Each vertex's own influences (largest first, zero-padded): the chunk's
+        # work then grows with the influences, not with every bone clusters use.
+        cw = self.cluster_weights
+        count = max(1, int(np.max(np.count_nonzero(cw > 0, axis=1))))
+        own = np.argsort(-cw, axis=1, kind="stable")[:, :count]  # into self.bones
+        self.own_bones = self.bones[own]  # (v, I)
+        self.own_weights = np.take_along_axis(cw, own, axis=1)
+        self.delta_own = np.take_along_axis(self.delta, own[None, :, :, None], axis=2)
 
     def check(self, chunk: Chunk) -> None:
         if self.rbf is not None:
             self.rbf.space.check_scales(chunk.poses, lambda i: f"frame {chunk.frames[i]}")
 
     # -- free vertices ----------------------------------------------------
+    #
+    # The spline works "vertex-major": points as (m, 2, F), frames last, so
+    # every step is a few contiguous passes over small rows, and the Hermite
+    # basis of each free vertex, constant in time under ``free_parameter=bind``,
+    # is computed once. That layout makes the segment gathers and the basis
+    # products ~10x faster than on (F, m, 2) (docs/performance.md).
 
     def _build_outline(self, part) -> _Outline | None:
         rig = self.rig
@@ -142,13 +163,22 @@ class CCM(Method):
         pos_a = pos_fixed[segment]
         pos_b = np.append(pos_fixed, n_out)[segment + 1]
         outline = _Outline(fixed, free, segment, pos, pos_a, pos_b, None, None, None)
+        # The segments that carry free vertices, and each free vertex's among them.
+        outline.segments, outline.which = np.unique(segment, return_inverse=True)
+        m = len(fixed)
+        outline.near = (outline.segments[:, None] + np.arange(-1, 3)) % m  # (S, 4)
 
         bind = rig.rest[part.outline][None]  # (1, n_out, 2)
         outline.u_bind = self._fractions(outline, bind)[0]
-        s_bind, ds_bind = self._spline(outline, bind[:, fixed], outline.u_bind[None])
-        tangent = self._directions(outline, ds_bind, bind[:, fixed], fallback=None)[0]
+        outline.basis = _hermite_basis(outline.u_bind)  # (r, 8)
+        fixed_bind = rig.rest[part.start + fixed][:, :, None]  # (m, 2, 1)
+        s_bind, ds_bind, chord = self._spline(
+            outline, fixed_bind[outline.near], lambda: fixed_bind, outline.basis
+        )
+        fallback = np.array([1.0, 0.0])[None, :, None]
+        tangent = self._directions(ds_bind, chord, fallback)[..., 0]  # (r, 2)
         normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=-1)
-        off = rig.rest[part.start + free] - s_bind[0]
+        off = rig.rest[part.start + free] - s_bind[..., 0]
         outline.offset = np.stack(
             [np.einsum("rd,rd->r", off, tangent), np.einsum("rd,rd->r", off, normal)], -1
         )
@@ -158,7 +188,11 @@ class CCM(Method):
     def _fractions(self, outline: _Outline, points: np.ndarray) -> np.ndarray:
         """Arc-length fraction of each free vertex along its run, (F, r)."""
         start = outline.fixed[0]
-        edges = np.roll(closed_edge_lengths(points), -start, axis=-1)  # from fixed[0]
+        points = np.roll(points, -start, axis=-2)  # from fixed[0]
+        step = np.empty(points.shape)
+        step[:, :-1] = points[:, 1:] - points[:, :-1]
+        step[:, -1] = points[:, 0] - points[:, -1]
+        edges = np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1])
         cum = np.concatenate([np.zeros(edges.shape[:-1] + (1,)), np.cumsum(edges, -1)], -1)
         along = cum[:, outline.pos] - cum[:, outline.pos_a]
         total = cum[:, outline.pos_b] - cum[:, outline.pos_a]
@@ -166,37 +200,58 @@ class CCM(Method):
         ok = total > self.eps
         return np.where(ok, along / np.where(ok, total, 1.0), even)
 
-    def _spline(self, outline: _Outline, fixed_points: np.ndarray, u: np.ndarray):
-        """Points and u-derivatives of the spline at each free vertex, (F, r, 2) each."""
-        spacing = splines.knot_spacings(fixed_points, self.alpha)
-        tangents = splines.tangents(fixed_points, spacing, self.tension)
-        a = outline.segment
-        b = (a + 1) % len(outline.fixed)
-        args = (fixed_points[:, a], tangents[:, a], fixed_points[:, b], tangents[:, b])
-        h = spacing[:, a]
-        return (
-            splines.hermite(*args, h, u),
-            splines.hermite(*args, h, u, derivative=True),
-        )
+    def _spline(self, outline: _Outline, near: np.ndarray, fixed_points, basis: np.ndarray):
+        """Points and u-derivatives of the spline at each free vertex, and the
+        chords of their segments, (r, 2, F) each.
 
-    def _directions(self, outline, derivative, fixed_points, *, fallback):
-        """Unit tangents from spline derivatives, (F, r, 2): where one is too
+        Only the fixed points around segments that hold free vertices enter:
+        a segment a -> b = a+1 needs P[a-1..a+2] for its tangents.
+
+        Parameters
+        ----------
+        near : (S, 4, 2, F) float, ``P[a-1], P[a], P[a+1], P[a+2]`` per segment
+        fixed_points : callable returning all fixed points (m, 2, F), needed
+            only when a knot spacing is zero (replaced by its frame's mean)
+        basis : (r, 8) or (r, 8, F) float, from `_hermite_basis`
+        """
+        chords = _length(near[:, 1:] - near[:, :-1], axis=2)  # (S, 3, F)
+        spacing = chords if self.alpha == 1.0 else chords**self.alpha
+        spacing = np.where(chords > 0, spacing, 0.0)
+        if not np.all(spacing > 0):
+            every = _knot_spacings(fixed_points(), self.alpha)  # (m, F)
+            spacing = every[outline.near[:, :3]]
+        q = 1.0 - self.tension
+        tangent_a = q * (near[:, 2] - near[:, 0]) / (spacing[:, 0] + spacing[:, 1])[:, None]
+        tangent_b = q * (near[:, 3] - near[:, 1]) / (spacing[:, 1] + spacing[:, 2])[:, None]
+        h = spacing[:, 1, None]
+        # Per segment P_a, P_b, h m_a, h m_b, (S, 4, 2, F); then per free vertex.
+        ends = np.stack([near[:, 1], near[:, 2], h * tangent_a, h * tangent_b], 1)
+        ends = ends[outline.which]
+        r, _, _, f = ends.shape
+        if basis.ndim == 2:
+            # (r, 2, 4) @ (r, 4, 2F): the points and the derivatives in one product.
+            both = np.matmul(basis.reshape(r, 2, 4), ends.reshape(r, 4, 2 * f))
+            points = both[:, 0].reshape(r, 2, f)
+            derivative = both[:, 1].reshape(r, 2, f)
+        else:
+            points = np.einsum("rkdf,rkf->rdf", ends, basis[:, :4])
+            derivative = np.einsum("rkdf,rkf->rdf", ends, basis[:, 4:])
+        return points, derivative, ends[:, 1] - ends[:, 0]
+
+    def _directions(self, derivative, chord, fallback):
+        """Unit tangents from spline derivatives, (r, 2, F): where one is too
         short, the chord of its segment; where that vanishes, ``fallback``
         (the bind tangent; the x axis for the bind spline itself)."""
-        a = outline.segment
-        b = (a + 1) % len(outline.fixed)
-        chord = fixed_points[:, b] - fixed_points[:, a]
-        length = np.linalg.norm(derivative, axis=-1, keepdims=True)
-        chord_length = np.linalg.norm(chord, axis=-1, keepdims=True)
-        if fallback is None:
-            fallback = np.broadcast_to(np.array([1.0, 0.0]), derivative.shape)
+        length = _length(derivative)[:, None]
+        if np.all(length > self.eps):
+            return derivative / length
+        chord_length = _length(chord)[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
-            out = np.where(
+            return np.where(
                 length > self.eps,
                 derivative / length,
                 np.where(chord_length > self.eps, chord / chord_length, fallback),
             )
-        return out
 
     # -- evaluation -------------------------------------------------------
 
@@ -205,33 +260,86 @@ class CCM(Method):
         lbs = chunk.lbs
         out = lbs.copy()
         if self.rbf is not None and len(self.vertices):
-            c = self.rbf.weights(chunk.poses)[:, 1:]
-            local = np.einsum("fk,kvbd->fvbd", c, self.delta)
-            linear = chunk.world[:, self.bones, :2, :2]
-            out[:, self.vertices] += np.einsum(
-                "vb,fbij,fvbj->fvi", self.cluster_weights, linear, local
-            )
+            out[:, self.vertices] += self._cluster_corrections(chunk)
         for part, outline in zip(rig.parts, self.outlines, strict=True):
             if outline is None:
                 continue
-            current = out[:, part.outline]
-            fixed_points = current[:, outline.fixed]
+            fixed = part.start + outline.fixed
+            near = out[:, fixed[outline.near]].transpose(1, 2, 3, 0)  # (S, 4, 2, F)
             if self.lbs_parameter:
-                u = self._fractions(outline, lbs[:, part.outline])
+                u = self._fractions(outline, lbs[:, part.outline])  # (F, r)
+                basis = _hermite_basis(np.ascontiguousarray(u.T))  # (r, 8, F)
             else:
-                u = np.broadcast_to(outline.u_bind, (len(chunk), len(outline.free)))
-            points, derivative = self._spline(outline, fixed_points, u)
+                basis = outline.basis
+            points, derivative, chord = self._spline(
+                outline, near, lambda f=fixed: out[:, f].transpose(1, 2, 0), basis
+            )
             if self.detail:
-                t = self._directions(
-                    outline, derivative, fixed_points, fallback=outline.tangent_bind[None]
+                t = self._directions(derivative, chord, outline.tangent_bind[:, :, None])
+                o = outline.offset[:, :, None]
+                tx, ty = t[:, 0], t[:, 1]
+                points = np.stack(
+                    [
+                        points[:, 0] + o[:, 0] * tx - o[:, 1] * ty,
+                        points[:, 1] + o[:, 0] * ty + o[:, 1] * tx,
+                    ],
+                    axis=1,
                 )
-                n = np.stack([-t[..., 1], t[..., 0]], axis=-1)
-                points = (
-                    points + outline.offset[None, :, 0:1] * t + outline.offset[None, :, 1:2] * n
-                )
-            out[:, part.start + outline.free] = points
+            out[:, part.start + outline.free] = points.transpose(2, 0, 1)
         for part, mvc in zip(rig.parts, self.mvc, strict=True):
             if mvc is not None:
+                # One GEMM over the chunk: (interior, outline) @ (outline, F * 2).
+                f = len(chunk)
                 correction = out[:, part.outline] - lbs[:, part.outline]
-                out[:, part.interior] += np.einsum("io,fod->fid", mvc, correction)
+                flat = np.ascontiguousarray(correction.transpose(1, 0, 2)).reshape(-1, f * 2)
+                moved = (mvc @ flat).reshape(-1, f, 2)
+                out[:, part.interior] += moved.transpose(1, 0, 2)
         return out
+
+    def _cluster_corrections(self, chunk: Chunk) -> np.ndarray:
+        """``sum_j w_j W_j sum_k c_k d_kj`` per cluster vertex, (F, v, 2), over
+        each vertex's own influences only."""
+        c = self.rbf.weights(chunk.poses)[:, 1:]
+        local = np.einsum("fk,kvid->fvid", c, self.delta_own)  # (F, v, I, 2)
+        linear = chunk.world[:, self.own_bones, :2, :2]  # (F, v, I, 2, 2)
+        x, y = local[..., 0], local[..., 1]
+        moved = np.stack(
+            [
+                linear[..., 0, 0] * x + linear[..., 0, 1] * y,
+                linear[..., 1, 0] * x + linear[..., 1, 1] * y,
+            ],
+            axis=-1,
+        )
+        return np.einsum("fvid,vi->fvd", moved, self.own_weights)
+
+
+def _length(v: np.ndarray, axis: int = 1) -> np.ndarray:
+    """Lengths of vectors whose (x, y) run along ``axis``: sqrt of the sum of
+    squares, as np.linalg.norm computes it (which is ~5x slower on an axis of two)."""
+    x, y = np.take(v, 0, axis=axis), np.take(v, 1, axis=axis)
+    return np.sqrt(x * x + y * y)
+
+
+def _knot_spacings(points: np.ndarray, alpha: float) -> np.ndarray:
+    """`splines.knot_spacings` for vertex-major points (m, 2, F): spacing
+    ``[i]`` from point i to i+1 (mod m), (m, F); zero spacings replaced by the
+    mean of the non-zero ones of their frame (1 when there is none)."""
+    ahead = np.concatenate([points[1:], points[:1]])
+    chord = _length(ahead - points)
+    spacing = chord if alpha == 1.0 else chord**alpha
+    spacing = np.where(chord > 0, spacing, 0.0)
+    nonzero = spacing > 0
+    if nonzero.all():
+        return spacing
+    count = nonzero.sum(axis=0, keepdims=True)
+    mean = np.where(count > 0, spacing.sum(axis=0, keepdims=True) / np.maximum(count, 1), 1.0)
+    return np.where(nonzero, spacing, mean)
+
+
+def _hermite_basis(u: np.ndarray) -> np.ndarray:
+    """`splines.hermite_basis` and its derivative at ``u`` (r,) or (r, F),
+    stacked as (r, 8) or (r, 8, F): h00 h01 h10 h11, then their derivatives,
+    in the order of the segment ends (P_a, P_b, h m_a, h m_b)."""
+    h00, h10, h01, h11 = splines.hermite_basis(u)
+    d00, d10, d01, d11 = splines.hermite_basis_derivative(u)
+    return np.stack([h00, h01, h10, h11, d00, d01, d10, d11], axis=1)

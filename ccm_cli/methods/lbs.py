@@ -1,4 +1,14 @@
-"""Linear blend skinning: ``v' = sum_j w_j W_j B_j^-1 v0`` (SPEC §3)."""
+"""Linear blend skinning: ``v' = sum_j w_j W_j B_j^-1 v0`` (SPEC §3).
+
+The whole chunk is one matrix product (BLAS GEMM): with
+``G[v, (j, c)] = w_vj v0_vc`` (homogeneous ``v0``, built once per rig) and the
+chunk's skinning matrices laid out as ``R[(j, c), (f, a)] = skin[f, j, a, c]``,
+``G @ R`` holds every position of every frame. A sparse form (at most four
+influences per vertex) does 8x fewer flops at 32 bones, but its gathers cost
+more than the GEMM saves (docs/performance.md). Each output element is one dot
+product over ``(j, c)``, so a frame's bits depend only on the chunk's shape,
+which the aligned chunks of `pipeline` fix by the rig.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +16,48 @@ import numpy as np
 
 from ccm_cli.methods import Chunk, Method, register
 
+#: Bytes of the (rows x frames) blocks the GEMM result is transposed in: a
+#: block that stays in L2 transposes at ~3x numpy's plain strided copy.
+TRANSPOSE_BLOCK_BYTES = 1 << 19
+
+
+class Skinning:
+    """LBS for one rig's points: ``G`` built once, applied to chunks.
+
+    Parameters
+    ----------
+    weights : (n, B) float
+    rest : (n, 2) float
+    """
+
+    def __init__(self, weights: np.ndarray, rest: np.ndarray):
+        n = len(rest)
+        # Bones that weigh on no point add exact zeros: leave them out of the product.
+        self.bones = np.nonzero(np.any(weights > 0, axis=0))[0]
+        homo = np.concatenate([rest, np.ones((n, 1))], axis=1)
+        w = weights[:, self.bones]
+        self.g = np.ascontiguousarray((w[:, :, None] * homo[:, None, :]).reshape(n, -1))
+        self._buffer = None
+
+    def __call__(self, skin: np.ndarray) -> np.ndarray:
+        """LBS positions, (F, n, 2), for skinning matrices ``skin`` (F, B, 3, 3)."""
+        f = skin.shape[0]
+        n = len(self.g)
+        r = skin[:, self.bones, :2, :].transpose(1, 3, 0, 2).reshape(-1, f * 2)
+        # The product goes to a buffer kept for the next chunk: a fresh 10 MB
+        # array costs as much in page faults as the GEMM itself.
+        if self._buffer is None or self._buffer.shape != (n, f * 2):
+            self._buffer = np.empty((n, f * 2))
+        by_vertex = np.matmul(self.g, r, out=self._buffer).view(np.complex128)  # (n, F)
+        out = np.empty((f, n), dtype=np.complex128)
+        step = max(64, TRANSPOSE_BLOCK_BYTES // (16 * max(f, 1)))
+        for lo in range(0, n, step):
+            out[:, lo : lo + step] = by_vertex[lo : lo + step].T
+        return out.view(np.float64).reshape(f, n, 2)
+
 
 def skin_points(weights: np.ndarray, rest: np.ndarray, skin: np.ndarray) -> np.ndarray:
     """LBS positions of points.
-
-    One matrix product for the whole chunk: with ``G[v, (j, c)] = w_vj v0_vc``
-    (homogeneous ``v0``), ``v'[f, v, a] = sum_(j,c) G[v, (j, c)] skin[f, j, a, c]``.
 
     Parameters
     ----------
@@ -23,12 +69,25 @@ def skin_points(weights: np.ndarray, rest: np.ndarray, skin: np.ndarray) -> np.n
     -------
     (F, n, 2) float
     """
-    n, nb = weights.shape
-    f = skin.shape[0]
-    homo = np.concatenate([rest, np.ones((n, 1))], axis=1)
-    g = (weights[:, :, None] * homo[:, None, :]).reshape(n, nb * 3)
-    r = skin[:, :, :2, :].transpose(1, 3, 0, 2).reshape(nb * 3, f * 2)
-    return np.ascontiguousarray((g @ r).reshape(n, f, 2).transpose(1, 0, 2))
+    return Skinning(weights, rest)(skin)
+
+
+def blend_linear(weights: np.ndarray, skin: np.ndarray) -> np.ndarray:
+    """The 2x2 linear parts of the blends ``M = sum_j w_j W_j B_j^-1``, one
+    GEMM for the chunk.
+
+    Parameters
+    ----------
+    weights : (m, B) float
+    skin : (F, B, 3, 3) float
+
+    Returns
+    -------
+    (m, F, 2, 2) float, vertex-major
+    """
+    f, nb = skin.shape[:2]
+    lin = np.ascontiguousarray(skin[:, :, :2, :2].transpose(1, 0, 2, 3)).reshape(nb, f * 4)
+    return (weights @ lin).reshape(len(weights), f, 2, 2)
 
 
 def blend_matrices(weights: np.ndarray, skin: np.ndarray) -> np.ndarray:

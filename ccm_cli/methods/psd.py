@@ -9,7 +9,7 @@ import numpy as np
 from ccm_cli import transforms
 from ccm_cli.errors import InputError
 from ccm_cli.methods import Chunk, Method, register
-from ccm_cli.methods.lbs import blend_matrices
+from ccm_cli.methods.lbs import blend_linear
 from ccm_cli.posespace import sample_rbf
 
 
@@ -24,6 +24,7 @@ class PSD(Method):
         self.rbf, names = sample_rbf(rig, shapes, settings)
         # The corrected vertices, and per sample pose their rest-space deltas.
         self.vertices = np.unique(shapes.vertex)
+        self.weights = np.ascontiguousarray(rig.weights[self.vertices])
         self.delta = np.zeros((len(names), len(self.vertices), 2))
         if self.rbf is None:
             return
@@ -53,7 +54,12 @@ class PSD(Method):
         if self.rbf is None or not len(self.vertices):
             return out
         c = self.rbf.weights(chunk.poses)[:, 1:]
-        correction = np.einsum("fk,kvd->fvd", c, self.delta)
-        blend = blend_matrices(self.rig.weights[self.vertices], chunk.skin)
-        out[:, self.vertices] += transforms.apply_linear(blend, correction)
+        # Vertex-major (v, F, 2): the blends come out of one GEMM that way.
+        correction = np.einsum("fk,kvd->vfd", c, self.delta)
+        m = blend_linear(self.weights, chunk.skin)  # (v, F, 2, 2)
+        x, y = correction[..., 0], correction[..., 1]
+        moved = np.stack(
+            [m[..., 0, 0] * x + m[..., 0, 1] * y, m[..., 1, 0] * x + m[..., 1, 1] * y], axis=-1
+        )
+        out[:, self.vertices] += moved.transpose(1, 0, 2)
         return out

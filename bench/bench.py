@@ -1,0 +1,233 @@
+"""`make bench`: engine and writer throughput on synthetic strip rigs
+(bench/rigs.py), with the machine's own yardsticks measured in the same run.
+
+Prints, per rig size, vertex-frames/s of every method (best of a few passes,
+start-up excluded), the ratio to a per-vertex Python loop and to numpy's copy
+bandwidth bound for writing float64 (x, y), how the cost grows with vertices,
+bones and frames, the peak RSS of a streamed npy run (measured from outside,
+in a child process), and PNG/SVG/CSV frames/s with 1 and N jobs.
+
+    .venv/bin/python bench/bench.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+from rigs import strip_anim, strip_rig  # noqa: E402
+
+from ccm_cli import formats, pipeline, runner  # noqa: E402
+from ccm_cli.model import RigData  # noqa: E402
+from ccm_cli.parallel import default_jobs  # noqa: E402
+
+METHODS = ("lbs", "psd", "ccm", "dqs")
+
+
+def build(n, bones, frames):
+    rig = RigData.from_rig(formats.parse_rig(strip_rig(n, bones)))
+    anim = formats.parse_anim(strip_anim(bones, frames))
+    return rig, pipeline.Animator(rig, anim)
+
+
+def engine_rate(rig, animator, spec, repeats):
+    """Best vertex-frames/s over ``repeats`` full passes (the machine is shared)."""
+    method = pipeline.parse_spec(spec).build(rig)
+    best = np.inf
+    for _ in range(repeats):
+        evaluator = pipeline.Evaluator(rig, animator, [method])
+        evaluator.skinning  # noqa: B018 - built once per rig: start-up
+        t = time.perf_counter()
+        for _chunk in evaluator.run():
+            pass
+        best = min(best, time.perf_counter() - t)
+    return rig.n * animator.count / best
+
+
+def python_loop_rate(rig, animator, frames=3):
+    """A straightforward per-vertex LBS loop, the yardstick the engine replaces."""
+    from ccm_cli.methods import Chunk
+
+    chunk = Chunk(rig, animator.poses(np.arange(frames)), np.arange(frames))
+    skin = chunk.skin.tolist()
+    weights = [[(j, w) for j, w in enumerate(row) if w > 0] for row in rig.weights.tolist()]
+    rest = rig.rest.tolist()
+    t = time.perf_counter()
+    for f in range(frames):
+        s = skin[f]
+        for (x, y), ws in zip(rest, weights, strict=True):
+            px = py = 0.0
+            for j, w in ws:
+                m = s[j]
+                px += w * (m[0][0] * x + m[0][1] * y + m[0][2])
+                py += w * (m[1][0] * x + m[1][1] * y + m[1][2])
+    return rig.n * frames / (time.perf_counter() - t)
+
+
+def copy_rate():
+    """numpy copy bandwidth, as float64 (x, y) vertex-frames/s (16 bytes each)."""
+    a = np.random.default_rng(0).random(1 << 24)
+    b = np.empty_like(a)
+    best = np.inf
+    for _ in range(5):
+        t = time.perf_counter()
+        np.copyto(b, a)
+        best = min(best, time.perf_counter() - t)
+    return a.nbytes / best / 16
+
+
+def write_rig_files(folder, n, bones, frames):
+    rig = folder / f"rig-{n}-{bones}.json"
+    anim = folder / f"anim-{bones}-{frames}.json"
+    rig.write_text(json.dumps(strip_rig(n, bones)))
+    anim.write_text(json.dumps(strip_anim(bones, frames)))
+    return rig, anim
+
+
+def peak_rss_mb(args):
+    """Run ``ccm deform args`` in a child; its peak RSS in MB (getrusage of children)."""
+    code = "import sys; from ccm_cli.cli import main; sys.argv = ['ccm'] + sys.argv[1:]; main()"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, *args], check=True, stderr=subprocess.DEVNULL)
+    elapsed = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    # ru_maxrss of children is the largest child so far: run the big one first.
+    return max(after, before) / 1024, elapsed
+
+
+def writer_rate(rig_path, anim_path, fmt, jobs, frames):
+    """Frames/s of pass two alone (scan excluded) writing ``fmt``."""
+    job = runner.Job(
+        str(rig_path), str(anim_path), pipeline.parse_specs(["lbs"]), warn=lambda m: None
+    )
+    views = job.scan()
+    with tempfile.TemporaryDirectory() as out:
+        t = time.perf_counter()
+        runner.write_frames(job, Path(out), views, (fmt,), (0, frames), jobs=jobs)
+        return frames / (time.perf_counter() - t)
+
+
+def table(rows, header):
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    line = "  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True))
+    print(line)
+    print("-" * len(line))
+    for r in rows:
+        print("  ".join(str(c).rjust(w) for c, w in zip(r, widths, strict=True)))
+    print()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smaller sizes, one pass each")
+    ap.add_argument("--jobs", type=int, default=default_jobs(), help="N for the N-jobs column")
+    args = ap.parse_args(argv)
+    quick = args.quick
+    repeats = 1 if quick else 3
+    frames = 200 if quick else 1000
+    sizes = (
+        [(1000, 16), (10_000, 16), (10_000, 64)]
+        if quick
+        else [
+            (1000, 16),
+            (10_000, 16),
+            (20_000, 32),
+            (10_000, 64),
+            (100_000, 16),
+            (100_000, 64),
+        ]
+    )
+
+    print(f"ccm bench: {os.cpu_count()} cores, numpy {np.__version__}, float64")
+    copy = copy_rate()
+    small, small_anim = build(1000, 16, 10)
+    loop = python_loop_rate(small, small_anim)
+    print(
+        f"numpy copy bound: {copy / 1e6:,.0f} M vertex-frames/s; "
+        f"per-vertex Python loop (LBS): {loop / 1e6:.2f} M vertex-frames/s\n"
+    )
+
+    rows = []
+    rates = {}
+    for n, bones in sizes:
+        f = frames if n <= 20_000 else frames // 5
+        rig, animator = build(n, bones, f)
+        for spec in METHODS:
+            rate = engine_rate(rig, animator, spec, repeats)
+            rates[(n, bones, f, spec)] = rate
+            rows.append(
+                [
+                    f"{n:,}",
+                    bones,
+                    f,
+                    spec,
+                    f"{rate / 1e6:,.1f}",
+                    f"{rate / loop:,.0f}x",
+                    f"{rate / copy:.2f}",
+                    f"{1e9 / rate:.1f}",
+                ]
+            )
+    table(rows, ["vertices", "bones", "frames", "method", "M vf/s", "vs loop", "vs copy", "ns/vf"])
+
+    # Linearity in frames: the same rig over twice the frames costs twice.
+    n, bones = (10_000, 16)
+    rows = []
+    for f in (frames // 2, frames, 2 * frames):
+        rig, animator = build(n, bones, f)
+        for spec in ("lbs", "ccm"):
+            t = rig.n * f / engine_rate(rig, animator, spec, repeats)
+            rows.append([f"{n:,}", bones, f, spec, f"{t * 1e3:.0f}", f"{t / f * 1e6:.0f}"])
+    print("cost against frames (linear: constant time per frame)")
+    table(rows, ["vertices", "bones", "frames", "method", "total ms", "us/frame"])
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        big_frames = 1000 if quick else 5000
+        rig_path, anim_path = write_rig_files(tmp, 20_000, 32, big_frames)
+        out = tmp / "npy-out"
+        rss, elapsed = peak_rss_mb(
+            [
+                "deform",
+                str(rig_path),
+                str(anim_path),
+                "-o",
+                str(out),
+                "--method",
+                "ccm",
+                "--format",
+                "npy",
+            ]
+        )
+        size = (out / "ccm" / "vertices.npy").stat().st_size / 1e6
+        print(
+            f"npy run, 20,000 vertices x {big_frames} frames (ccm, {size:,.0f} MB written, "
+            f"scan + write): peak RSS {rss:,.0f} MB, {elapsed:.1f} s\n"
+        )
+
+        render_frames = 96 if quick else 240
+        rig_path, anim_path = write_rig_files(tmp, 1000, 16, render_frames)
+        rows = []
+        for fmt in ("png", "svg", "csv"):
+            one = writer_rate(rig_path, anim_path, fmt, 1, render_frames)
+            many = writer_rate(rig_path, anim_path, fmt, args.jobs, render_frames)
+            rows.append([fmt, f"{one:,.0f}", f"{many:,.0f}", f"{many / one:.2f}x"])
+        print(f"frame writers, 1,000 vertices, 512 px, {render_frames} frames (incl. pool start)")
+        table(rows, ["format", "frames/s 1 job", f"frames/s {args.jobs} jobs", "speed-up"])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,210 @@
+"""Rendering frames in worker processes (``--jobs N``).
+
+The parent evaluates the chunks (the engine is BLAS- and numpy-bound and gains
+nothing from more processes); the frame files (SVG, PNG, CSV) are drawn and
+encoded by a pool of workers, each holding one `render.FrameRenderer` per
+method, built once in the pool's initializer and reused for every frame. A
+task is a batch of consecutive frames of one method: positions and bone
+segments as compact float64 arrays, never one frame at a time. Workers write
+their files themselves (`output.atomic_write`), so only frame counts travel
+back.
+
+Workers are started with the "spawn" context: forking a parent that runs BLAS
+threads can deadlock. They ignore SIGINT, so Ctrl-C reaches the parent alone,
+which terminates the pool and removes the workers' half-written temporary
+files. A run with one job, or with too few frames to repay the pool's start-up
+(~1 s: an interpreter, numpy and matplotlib per worker), renders in-process
+through the same `FrameWriter`, so the bytes never depend on ``--jobs``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from ccm_cli import render
+from ccm_cli.errors import CcmError, OutputError
+from ccm_cli.output import TEMP_PREFIX, CsvWriter, atomic_write, frame_name
+
+#: Frame formats drawn per frame (npy is one array, written by the parent).
+FRAME_FORMATS = ("svg", "png", "csv")
+#: Frames per task: enough to amortize a task's pickling, few enough that a
+#: chunk of a small rig (up to 256 frames) still spreads over the workers.
+TASK_FRAMES = 16
+#: Below this many frame files a pool does not repay its start-up.
+MIN_POOL_FRAMES = 48
+#: In-process seconds of drawing below which a pool does not repay its
+#: start-up (~1 s per worker, in parallel) and the pickling of positions.
+MIN_POOL_SECONDS = 3.0
+#: Rough in-process costs measured on the 2-core reference machine
+#: (docs/performance.md): a 512 px PNG frame, and SVG or CSV text per vertex.
+PNG_SECONDS = 0.008
+TEXT_SECONDS_PER_VERTEX = 1.2e-6
+
+
+def worth_a_pool(files: int, formats, n_vertices: int, size: int = 512) -> bool:
+    """Whether ``files`` frames (times methods) in ``formats`` repay a pool."""
+    if files < MIN_POOL_FRAMES:
+        return False
+    per_frame = sum(
+        PNG_SECONDS * (size / 512) ** 2 if f == "png" else TEXT_SECONDS_PER_VERTEX * n_vertices
+        for f in formats
+        if f in FRAME_FORMATS
+    )
+    return files * per_frame >= MIN_POOL_SECONDS
+
+
+#: Tasks in flight per worker: bounds the parent's memory on long runs.
+TASKS_PER_WORKER = 3
+
+
+def default_jobs() -> int:
+    """The number of cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class FrameWriter:
+    """Writes the frame files of one or more methods: one renderer per method.
+
+    Parameters
+    ----------
+    renderers : list of render.FrameRenderer, one per method
+    folders : list of Path, one per method
+    parts : list of layout.PartLayout, for the CSV rows
+    formats : tuple of str, a subset of `FRAME_FORMATS`
+    width : int, digits of frame numbers
+    """
+
+    def __init__(self, renderers, folders, parts, formats, width: int):
+        self.renderers = renderers
+        self.folders = [Path(f) for f in folders]
+        self.formats = tuple(f for f in FRAME_FORMATS if f in formats)
+        self.csv = CsvWriter(parts) if "csv" in self.formats else None
+        self.width = width
+
+    def write(self, method: int, frames, positions: np.ndarray, segments: np.ndarray) -> int:
+        """Write frames ``frames`` (k,) of method ``method`` from positions
+        (k, n, 2) and bone segments (k, B, 2, 2); return k."""
+        renderer, folder = self.renderers[method], self.folders[method]
+        for frame, pos, seg in zip(frames, positions, segments, strict=True):
+            frame = int(frame)
+            if "svg" in self.formats:
+                data = renderer.svg(pos, seg, frame=frame)
+                atomic_write(folder / frame_name(frame, self.width, "svg"), data)
+            if "png" in self.formats:
+                data = renderer.png(pos, seg, frame=frame)
+                atomic_write(folder / frame_name(frame, self.width, "png"), data)
+            if self.csv is not None:
+                atomic_write(folder / frame_name(frame, self.width, "csv"), self.csv.encode(pos))
+        return len(frames)
+
+
+# -- the worker side ---------------------------------------------------------------
+
+_WRITER: FrameWriter | None = None
+
+
+def _init_worker(writer: FrameWriter) -> None:
+    global _WRITER
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _WRITER = writer
+
+
+def _work(method: int, frames, positions, segments):
+    try:
+        return _WRITER.write(method, frames, positions, segments), None
+    except CcmError as exc:
+        # Sent back as text: the parent raises it as its own OutputError.
+        return 0, (str(exc.args[0]) if exc.args else str(exc), exc.file)
+
+
+# -- the parent side ---------------------------------------------------------------
+
+
+class RenderPool:
+    """A pool of `jobs` workers writing frames through copies of ``writer``.
+
+    Use as a context manager; `submit` batches of frames, `drain` at the end.
+    ``done(k)`` is called in the parent as batches of k frames complete
+    (progress bars). Leaving the block by an exception (Ctrl-C) terminates the
+    workers at once and removes their temporary files.
+    """
+
+    def __init__(self, writer: FrameWriter, jobs: int, done=lambda k: None):
+        self.writer = writer
+        self.jobs = jobs
+        self.done = done
+        self.pending: deque = deque()
+        self.pool = None
+        self.pids: list[int] = []
+
+    def __enter__(self) -> RenderPool:
+        context = multiprocessing.get_context("spawn")
+        self.pool = context.Pool(self.jobs, initializer=_init_worker, initargs=(self.writer,))
+        self.pids = [p.pid for p in self.pool._pool]
+        return self
+
+    def submit(self, method: int, frames, positions: np.ndarray, segments: np.ndarray) -> None:
+        for lo in range(0, len(frames), TASK_FRAMES):
+            hi = lo + TASK_FRAMES
+            while len(self.pending) >= TASKS_PER_WORKER * self.jobs:
+                self._collect(self.pending.popleft())
+            args = (
+                method,
+                np.asarray(frames[lo:hi]),
+                np.ascontiguousarray(positions[lo:hi]),
+                np.ascontiguousarray(segments[lo:hi]),
+            )
+            self.pending.append(self.pool.apply_async(_work, args))
+
+    def drain(self) -> None:
+        while self.pending:
+            self._collect(self.pending.popleft())
+
+    def _collect(self, result) -> None:
+        # A timed wait keeps the parent responsive to Ctrl-C on every platform.
+        while True:
+            try:
+                count, error = result.get(timeout=0.2)
+                break
+            except multiprocessing.TimeoutError:
+                continue
+        if error is not None:
+            message, file = error
+            raise OutputError(message, file=file)
+        self.done(count)
+
+    def __exit__(self, kind, exc, tb) -> None:
+        if kind is None:
+            self.drain()
+            self.pool.close()
+            self.pool.join()
+            return
+        self.pool.terminate()
+        self.pool.join()
+        remove_temporaries(self.writer.folders, self.pids)
+
+
+def remove_temporaries(folders, pids) -> None:
+    """Remove the temporary files that processes ``pids`` left in ``folders``."""
+    for folder in folders:
+        for pid in pids:
+            for path in Path(folder).glob(f"{TEMP_PREFIX}{pid}-*"):
+                path.unlink(missing_ok=True)
+
+
+def renderers_for(job, views, size: int) -> list:
+    """One `render.FrameRenderer` per method spec of ``job``."""
+    rig = job.rig
+    return [
+        render.FrameRenderer(rig.parts, rig.kinds, view, size=size, title=spec.text)
+        for spec, view in zip(job.specs, views, strict=True)
+    ]
