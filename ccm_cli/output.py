@@ -30,6 +30,10 @@ def atomic_write(path: Path, data: bytes) -> None:
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(path)) from exc
+    except BaseException:
+        # Interrupted between open and rename: leave no temporary file behind.
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def frame_name(frame: int, width: int, ext: str) -> str:

@@ -148,7 +148,13 @@ class RenderPool:
 
     def __enter__(self) -> RenderPool:
         context = multiprocessing.get_context("spawn")
-        self.pool = context.Pool(self.jobs, initializer=_init_worker, initargs=(self.writer,))
+        # Spawned interpreters inherit an ignored SIGINT, so a Ctrl-C that reaches
+        # the process group while a worker is still importing cannot raise there.
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            self.pool = context.Pool(self.jobs, initializer=_init_worker, initargs=(self.writer,))
+        finally:
+            signal.signal(signal.SIGINT, previous)
         self.pids = [p.pid for p in self.pool._pool]
         return self
 

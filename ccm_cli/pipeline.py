@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ccm_cli import formats, splines
+from ccm_cli import formats, splines, tol
 from ccm_cli.errors import InputError, UsageError
 from ccm_cli.keyframes import Channel
 from ccm_cli.methods import REGISTRY, SETTING_TYPES, Chunk, Method
@@ -246,15 +246,18 @@ class Evaluator:
     def _check_finite(self, method, chunk, positions) -> None:
         # One sum is ~10x cheaper than isfinite over the array, and is finite
         # whenever every term is (short of overflow, which the full test then clears).
-        if np.isfinite(np.sum(positions)):
+        total = np.sum(positions)
+        if np.isfinite(total) and abs(total) <= tol.MAX_COORDINATE:
             return
-        finite = np.isfinite(positions).all(axis=-1)
-        if finite.all():
+        bad = ~(np.abs(positions) <= tol.MAX_COORDINATE).all(axis=-1)  # NaN is bad too
+        if not bad.any():
             return
-        f, v = (int(a[0]) for a in np.nonzero(~finite))
+        f, v = (int(a[0]) for a in np.nonzero(bad))
+        value = positions[f, v].tolist()
         raise InputError(
-            f"frame {int(chunk.frames[f])}: {method.name} gives a non-finite position for "
-            f"{self.rig.vertex_name(v)}; expected finite positions (check scales and weights)",
+            f"frame {int(chunk.frames[f])}: {method.name} gives a non-finite or out-of-range "
+            f"position {value} for {self.rig.vertex_name(v)}; expected finite positions "
+            f"within {tol.MAX_COORDINATE:g} (check scales and weights)",
             file=self.anim_file,
         )
 

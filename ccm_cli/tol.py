@@ -14,3 +14,5 @@ POSE_MATCH = 1e-9
 RIGID_MOTION = 1e-9
 #: Pose-space RBF: the system (Phi + lambda D) is singular above this condition number.
 RBF_CONDITION = 1e12
+#: Positions beyond this are refused before writing: a view box over them would overflow.
+MAX_COORDINATE = 1e150

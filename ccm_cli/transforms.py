@@ -48,13 +48,15 @@ def det2(m: np.ndarray) -> np.ndarray:
     return m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
 
 
-def is_singular(m: np.ndarray) -> np.ndarray:
+def is_singular(m: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     """Whether the 2x2 linear part of each matrix is numerically singular.
 
-    Scale-aware: ``|det| <= tol.SINGULAR * max|entry|^2`` (a zero matrix is singular).
+    Scale-aware: ``|det| <= tol.SINGULAR * scale^2``, ``scale`` by default the
+    largest entry (a zero matrix is singular). A blend passes the scale of
+    the matrices it blends, so cancellation counts as singular.
     """
     lin = m[..., :2, :2]
-    big = np.max(np.abs(lin), axis=(-2, -1))
+    big = np.max(np.abs(lin), axis=(-2, -1)) if scale is None else np.asarray(scale)
     return ~(np.abs(det2(lin)) > tol.SINGULAR * big * big)
 
 

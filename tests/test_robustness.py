@@ -21,7 +21,7 @@ from conftest import BEND_ANIM, anim_for, strip_rig, write_json
 from test_cli import read_csv, run
 
 from ccm_cli import formats, limits, pipeline
-from ccm_cli.errors import AnimError, InputError, RigError, UsageError
+from ccm_cli.errors import AnimError, RigError, UsageError
 
 METHODS = ("lbs", "psd", "ccm", "dqs")
 
@@ -228,25 +228,10 @@ def _psd_half_turn_rig() -> dict:
     return rig, half
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="psd.py tests M(X_k) with transforms.is_singular, which is relative to M's own "
-    "largest entry: M = 6e-17 R(90°) passes, and M^-1 multiplies the shape by 1e16",
-)
 def test_psd_refuses_a_blend_matrix_singular_at_its_sample_pose(tmp_path):
     rig, half = _psd_half_turn_rig()
     line = refused(tmp_path, rig, anim_for(BEND_ANIM), "psd")
     assert f"vertex {half}" in line and "'bend'" in line
-
-
-def test_psd_singular_blend_does_not_reach_the_output_as_garbage_silently():
-    """What the xfail above guards against: today the run 'succeeds'."""
-    rig, _ = _psd_half_turn_rig()
-    try:
-        out = positions(rig, anim_for(BEND_ANIM), "psd")
-    except InputError:
-        return  # fixed: refused
-    assert np.abs(out).max() > 1e12  # finite nonsense, 1e16 times the rig's size
 
 
 # -- no NaN or overflow reaches an output file ------------------------------
@@ -281,11 +266,6 @@ def test_numbers_beyond_the_magnitude_limit_are_refused(tmp_path, where, value):
     assert "rig.json: " + re.sub(r"\.(\d+)", r"[\1]", ".".join(map(str, where))) in line
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="runner/render: positions that are finite but span more than the float range "
-    "(|x| near 1e308) make the view box infinite; render.image_size raises OverflowError",
-)
 def test_finite_positions_spanning_the_float_range_are_refused(tmp_path, monkeypatch):
     monkeypatch.setenv("CCM_MAX_MAGNITUDE", "1e308")
     rig = strip_rig()

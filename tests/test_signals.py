@@ -97,15 +97,7 @@ def temp_files(folder: Path) -> list[str]:
     "jobs",
     [
         1,
-        pytest.param(
-            2,
-            marks=pytest.mark.xfail(
-                strict=False,
-                reason="parallel.py: a worker still starting (importing matplotlib) when "
-                "SIGINT reaches the process group prints a KeyboardInterrupt traceback; "
-                "it ignores SIGINT only once its initializer runs (a race, so not strict)",
-            ),
-        ),
+        2,
     ],
 )
 def test_ctrl_c_stops_promptly_with_130_and_whole_files(tmp_path, jobs):
@@ -141,11 +133,6 @@ def test_sigkill_leaves_whole_frames(tmp_path, jobs):
     assert_whole_frames(folder)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="output.atomic_write removes its temporary file on OSError only: a "
-    "KeyboardInterrupt between open() and os.replace() leaves .ccm-tmp-* behind",
-)
 def test_an_interrupted_write_leaves_no_temporary_file(tmp_path, monkeypatch):
     def interrupted(src, dst):
         raise KeyboardInterrupt

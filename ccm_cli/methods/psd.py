@@ -32,8 +32,12 @@ class PSD(Method):
         row = np.array([names.index(p) for p in shapes.pose], dtype=np.int64)
         world = rig.skeleton.world(rig.named_poses(names))
         skin = transforms.matmul(world, rig.bind_inv)
-        blend = np.einsum("sb,sbij->sij", rig.weights[shapes.vertex], skin[row])
-        singular = transforms.is_singular(blend)
+        w = rig.weights[shapes.vertex]
+        blend = np.einsum("sb,sbij->sij", w, skin[row])
+        # Singular relative to what was blended: 1/2 I + 1/2 R(180°) is ~1e-17
+        # and would pass a test against M's own entries.
+        scale = np.einsum("sb,sb->s", w, np.abs(skin[row][..., :2, :2]).max(axis=(-2, -1)))
+        singular = transforms.is_singular(blend, scale=scale)
         if np.any(singular):
             i = int(np.nonzero(singular)[0][0])
             raise InputError(
