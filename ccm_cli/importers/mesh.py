@@ -21,6 +21,10 @@ from ccm_cli.errors import InputError
 DIGITS = 12
 #: A 2D linear part has skew when its columns' cosine exceeds this.
 SKEW = 1e-9
+#: Scales this close to 1 are 1: engines store rotations in float32, whose
+#: columns come out a few 1e-7 off unit length, and that noise would otherwise
+#: read as a scale (and make the bone's motion non-rigid for DQS).
+SCALE_SNAP = 1e-6
 
 
 def clean(x: float) -> float:
@@ -39,13 +43,16 @@ def decompose2(m: np.ndarray) -> tuple[float, float, float, float, float, float]
     """Split a (3, 3) affine matrix into ccm's bone values.
 
     Returns ``(x, y, rotation_deg, sx, sy, skew)`` with ``m = T R S`` exactly
-    when ``skew`` (the cosine between the transformed axes) is 0; a reflection
-    shows as a negative ``sy``.
+    when ``skew`` (the cosine between the transformed axes) is 0 and the scales
+    are not within `SCALE_SNAP` of 1 (those are read as 1); a reflection shows
+    as a negative ``sy``.
     """
     a = m[:2, :2]
     sx = math.hypot(a[0, 0], a[1, 0])
     rotation = math.degrees(math.atan2(a[1, 0], a[0, 0]))
     sy = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / sx if sx > 0 else 0.0
+    sx = 1.0 if abs(sx - 1.0) <= SCALE_SNAP else sx
+    sy = 1.0 if abs(sy - 1.0) <= SCALE_SNAP else sy
     col1 = math.hypot(a[0, 1], a[1, 1])
     skew = 0.0
     if sx > 0 and col1 > 0:

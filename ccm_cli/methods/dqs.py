@@ -125,11 +125,12 @@ class DQS(Method):
             return
         f, b = (int(a[0]) for a in np.nonzero(bad))
         linear = chunk.skin[f, b, :2, :2]
-        entries = ", ".join(f"{v:.6g}" for v in linear.ravel().tolist())
+        entries = ", ".join(f"{v:.12g}" for v in linear.ravel().tolist())
         raise InputError(
             f"frame {int(chunk.frames[f])}: bone {self.rig.skeleton.names[b]!r} has scale or "
-            f"shear in its motion W B^-1 (linear part [{entries}]); dqs blends rigid motions "
-            "only (rotation and translation)"
+            f"shear in its motion W B^-1 (linear part [{entries}], "
+            f"{float(rigid_error(chunk.skin[f, b])):.3g} from a rotation); dqs blends rigid "
+            "motions only (rotation and translation)"
         )
 
     def evaluate(self, chunk: Chunk) -> np.ndarray:

@@ -1,0 +1,71 @@
+"""The measurement functions of docs/paper.py on a tiny case (the full script is
+not run here)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def paper():
+    spec = importlib.util.spec_from_file_location("paper", ROOT / "docs" / "paper.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def rig(paper):
+    return paper.base_rig()
+
+
+def test_sweep_anim_frames_are_exact_angles(paper, rig):
+    anim = paper.sweep_anim(step=5, last=20)
+    assert [k["value"] for k in anim["tracks"]["lower"]["rotation"]] == [0, 5, 10, 15, 20]
+    lbs = paper.evaluate(rig, anim, "lbs", [4])[0]
+    pose = paper.evaluate(rig, paper.pose_anim(20), "lbs", [0])[0]
+    assert np.array_equal(lbs, pose)
+
+
+def test_ideal_measures_itself(paper, rig):
+    m = paper.measure(rig, paper.ideal(rig, 90), 90)
+    assert m["mean_d"] == 0 and m["max_d"] == 0 and m["area_ideal"] == 1
+    assert m["width"] == pytest.approx(20)
+    assert m["reverse"] == 0 and m["simple"]
+    assert 0.95 < m["area_bind"] < 0.96
+
+
+def test_lbs_collapses_and_ccm_hits_the_sample(paper, rig):
+    lbs = paper.sweep(rig, "lbs", [90])[90]
+    ccm = paper.sweep(rig, "ccm", [90])[90]
+    assert lbs["width"] == pytest.approx(20 * np.cos(np.radians(45)))
+    assert ccm["width"] == pytest.approx(20, abs=1e-5)
+    assert ccm["mean_d"] < lbs["mean_d"]
+
+
+def test_area_and_turning(paper):
+    square = np.array([[0, 0], [2, 0], [2, 2], [0, 2.0]])
+    assert paper.area(square) == 4
+    assert paper.turning(square[:3]) == pytest.approx([90])
+
+
+def test_rig_variants(paper, rig):
+    assert paper.psd_positions_count(rig) == 12
+    assert paper.psd_positions_count(paper.psd_variant(rig, {"bend90": 90.0}, 0)) == 2
+    full = paper.psd_variant(rig, {"bend45": 45.0, "bend90": 90.0}, None)
+    assert paper.psd_positions_count(full) == 76
+    linear = paper.linear_weight_variant(rig)
+    assert all(abs(sum(w.values()) - 1) < 1e-9 for w in linear["parts"][0]["weights"])
+    m = paper.sweep(full, "psd", [90])[90]
+    assert m["max_d"] < 1e-5
+
+
+def test_table_format(paper):
+    text = paper.table(["a", "b"], [[0.95612, True], [1e-14, "x"]])
+    assert text.splitlines() == ["| a | b |", "|---|---|", "| 0.9561 | yes |", "| 0 | x |"]
