@@ -16,6 +16,7 @@ from ccm_cli import __version__, formats, pipeline, runner
 from ccm_cli.commands import check as check_cmd
 from ccm_cli.commands import compare as compare_cmd
 from ccm_cli.commands import imports as import_cmd
+from ccm_cli.commands.options import check_size, run_options, start_manifest
 from ccm_cli.errors import CcmError
 
 
@@ -30,16 +31,9 @@ def _warn(message: str) -> None:
     click.echo(f"ccm: warning: {message}", err=True)
 
 
-def _size(value: int) -> int:
-    if not 16 <= value <= 8192:
-        raise click.BadParameter("expected a PNG size from 16 to 8192 pixels")
-    return value
-
-
 @cli.command()
 @click.argument("rig", type=click.Path(dir_okay=False))
 @click.argument("anim", type=click.Path(dir_okay=False))
-@click.option("-o", "--out", default="ccm-out", show_default=True, help="Output folder.")
 @click.option(
     "--method",
     "spec",
@@ -47,46 +41,40 @@ def _size(value: int) -> int:
     show_default=True,
     help="Method spec: lbs, psd, dqs or ccm, with settings such as ccm:tension=0.5.",
 )
-@click.option(
-    "--format",
-    "fmt",
-    default="svg,png,csv",
-    show_default=True,
-    help="Outputs, any of svg, png, csv, npy.",
-)
-@click.option(
-    "--frames", default=None, help="Frames A:B to write (A <= n < B); either side optional."
-)
-@click.option(
-    "--size", default=512, show_default=True, type=int, help="PNG size (longer side, px)."
-)
-@click.option(
-    "--jobs",
-    "-j",
-    default=None,
-    type=click.IntRange(min=1),
-    help="Worker processes drawing SVG/PNG/CSV frames [default: the number of cores].",
-)
-def deform(rig, anim, out, spec, fmt, frames, size, jobs):
+@run_options(size_help="PNG size (longer side, px).")
+def deform(rig, anim, spec, out, fmt, frames, size, jobs, resume):
     """Deform RIG by the animation ANIM with one method and write its frames.
 
     Writes OUT/<label>/frame_NNNNN.svg|png|csv (and vertices.npy), where the
-    label is the method spec with ':' as '_' and '=' as '-'.
+    label is the method spec with ':' as '_' and '=' as '-', and
+    OUT/manifest.json listing every file with its sha256.
     """
     specs = pipeline.parse_specs([spec])
     formats_ = runner.parse_formats(fmt)
-    size = _size(size)
+    size = check_size(size)
     job = runner.Job(rig, anim, specs, warn=_warn)
     frame_range = runner.parse_frames(frames, job.count)
     out = Path(out)
     runner.check_outputs_apart(out, [s.label for s in specs], [rig, anim])
     show = runner.show_progress()
     views = job.scan(show=show)
-    folders = runner.write_frames(
-        job, out, views, formats_, frame_range, size=size, show=show, jobs=jobs
+    manifest, resuming = start_manifest(
+        out,
+        job,
+        command="deform",
+        frames=frame_range,
+        options={"formats": list(formats_), "size": size},
+        resume=resume,
+        warn=_warn,
     )
+    files = runner.write_frames(
+        job, out, views, formats_, frame_range, size=size, show=show, jobs=jobs, resume=resuming
+    )
+    manifest.finish(files)
     start, stop = frame_range
-    click.echo(f"ccm: wrote frames {start} to {stop - 1} of {spec} to {folders[0]}", err=True)
+    click.echo(
+        f"ccm: wrote frames {start} to {stop - 1} of {spec} to {out / specs[0].label}", err=True
+    )
 
 
 @cli.command()

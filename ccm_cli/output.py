@@ -3,6 +3,7 @@ and is renamed into place, so an interrupted run leaves only whole files."""
 
 from __future__ import annotations
 
+import mmap
 import os
 from pathlib import Path
 
@@ -59,13 +60,23 @@ class CsvWriter:
         return ("part,vertex,x,y\n" + "\n".join(rows) + "\n").encode()
 
 
+#: Bytes of written npy frames after which their pages are handed back to the OS.
+NPY_RELEASE_BYTES = 64 << 20
+
+
 class NpyWriter:
     """``vertices.npy`` written through a memory-mapped temporary file and
-    renamed into place when complete."""
+    renamed into place when complete.
+
+    Written pages are flushed and dropped from this process every
+    `NPY_RELEASE_BYTES`: otherwise every page of the output stays resident and
+    the memory grows with the animation (1.7 GB for 5,000 frames of 20,000
+    vertices)."""
 
     def __init__(self, path: Path, frames: int, n: int):
         self.path = Path(path)
         self.tmp = temp_path(self.path)
+        self._released = 0
         try:
             self.array = np.lib.format.open_memmap(
                 self.tmp, mode="w+", dtype=np.float64, shape=(frames, n, 2)
@@ -75,6 +86,21 @@ class NpyWriter:
 
     def write(self, index: int, positions: np.ndarray) -> None:
         self.array[index : index + len(positions)] = positions + 0.0
+        self._release(index + len(positions))
+
+    def _release(self, frames_done: int) -> None:
+        mm = getattr(self.array, "_mmap", None)  # numpy keeps the mmap object here
+        if mm is None or not hasattr(mm, "madvise") or not hasattr(mmap, "MADV_DONTNEED"):
+            return
+        # np.memmap maps from the allocation granule holding the data's offset.
+        offset = getattr(self.array, "offset", 0) % mmap.ALLOCATIONGRANULARITY
+        end = offset + frames_done * self.array.shape[1] * 2 * self.array.itemsize
+        end -= end % mmap.PAGESIZE
+        if end - self._released < NPY_RELEASE_BYTES:
+            return
+        self.array.flush()
+        mm.madvise(mmap.MADV_DONTNEED, self._released, end - self._released)
+        self._released = end
 
     def close(self) -> None:
         self.array.flush()

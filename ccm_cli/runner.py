@@ -11,7 +11,6 @@ keeps memory bounded where holding all frames would not.
 
 from __future__ import annotations
 
-import mmap
 import os
 import sys
 from contextlib import contextmanager
@@ -23,7 +22,7 @@ import numpy as np
 
 from ccm_cli import parallel, pipeline, render
 from ccm_cli.errors import UsageError
-from ccm_cli.output import NpyWriter, frame_width
+from ccm_cli.output import TEMP_PREFIX, NpyWriter, frame_name, frame_width
 
 FORMATS = ("svg", "png", "csv", "npy")
 
@@ -155,12 +154,16 @@ def write_frames(
     show: bool = False,
     extra=None,
     jobs: int | None = None,
+    resume: bool = False,
 ) -> list[Path]:
     """Pass two: write the frames ``A <= n < B`` of every method into
     ``out/<label>/``. ``extra(chunk, keep, positions)`` is called per chunk for
     outputs spanning methods (compare). ``jobs`` worker processes draw the
     SVG/PNG/CSV frames (default: one per core; 1 draws in-process, as do runs
-    too short to repay starting workers). Returns the method folders."""
+    too short to repay starting workers). With ``resume``, frames whose files
+    all exist already (every method, every format: writes are atomic, so a
+    file that exists is whole) are not drawn again. Returns every file of the
+    method folders that the run wrote or kept."""
     rig = job.rig
     start, stop = frames
     width = frame_width(job.count)
@@ -194,6 +197,26 @@ def write_frames(
         )
         npys = [NpyWriter(folder / name, stop - start, rig.n) for folder in folders]
     per_frame = max(1, len(folders)) if framed else 1
+    outputs = [
+        folder / frame_name(f, width, ext)
+        for folder in folders
+        for f in range(start, stop)
+        for ext in framed
+    ] + [npy.path for npy in npys]
+
+    def written(frame: int) -> bool:
+        return all(
+            (folder / frame_name(frame, width, ext)).exists()
+            for folder in folders
+            for ext in framed
+        )
+
+    skip = written if resume and framed else None
+    if resume:
+        # Temporary files of the interrupted run (killed before it could clean up).
+        for folder in folders + [out]:
+            for path in folder.glob(f"{TEMP_PREFIX}*"):
+                path.unlink(missing_ok=True)
     try:
         with progress(stop - start, "writing", show) as bar:
             if pooled:
@@ -207,9 +230,20 @@ def write_frames(
                     counted["shown"] = whole
 
                 with parallel.RenderPool(writer, jobs, done) as pool:
-                    _pass_two(job, start, stop, npys, framed, pool.submit, extra, None)
+                    _pass_two(
+                        job,
+                        start,
+                        stop,
+                        npys,
+                        framed,
+                        pool.submit,
+                        extra,
+                        None,
+                        skip,
+                        lambda k: done(k * per_frame),
+                    )
             else:
-                _pass_two(job, start, stop, npys, framed, writer.write, extra, bar)
+                _pass_two(job, start, stop, npys, framed, writer.write, extra, bar, skip)
         for npy in npys:
             npy.close()
     except BaseException:
@@ -217,48 +251,28 @@ def write_frames(
             npy.abort()
         parallel.remove_temporaries(folders, [os.getpid()])
         raise
-    return folders
+    return outputs
 
 
-#: Bytes of written npy frames after which their pages are handed back to the OS.
-NPY_RELEASE_BYTES = 64 << 20
-
-
-def _release(npy: NpyWriter, frames_done: int) -> None:
-    """Flush the memory-mapped npy and drop its written pages from this
-    process: otherwise every page of the output stays resident and the RSS
-    grows with the animation (1.7 GB for 5,000 frames of 20,000 vertices)."""
-    array = getattr(npy, "array", None)
-    mm = getattr(array, "_mmap", None)
-    if mm is None or not hasattr(mm, "madvise") or not hasattr(mmap, "MADV_DONTNEED"):
-        return
-    # np.memmap maps from the allocation granule holding the data's offset.
-    offset = getattr(array, "offset", 0) % mmap.ALLOCATIONGRANULARITY
-    end = offset + frames_done * array.shape[1] * 2 * array.itemsize
-    released = getattr(npy, "_released", 0)
-    end -= end % mmap.PAGESIZE
-    if end - released < NPY_RELEASE_BYTES:
-        return
-    array.flush()
-    mm.madvise(mmap.MADV_DONTNEED, released, end - released)
-    npy._released = end
-
-
-def _pass_two(job, start, stop, npys, framed, write, extra, bar) -> None:
+def _pass_two(job, start, stop, npys, framed, write, extra, bar, skip=None, skipped=None):
     """Evaluate the chunks of ``start <= n < stop`` and hand each method's
-    kept frames to ``write(method, frames, positions, segments)``."""
+    kept frames to ``write(method, frames, positions, segments)``, leaving out
+    frames for which ``skip(frame)`` is true (``skipped(k)`` counts them)."""
     rig = job.rig
     for chunk, keep, positions in job.evaluator.run(start, stop):
         idx = np.nonzero(keep)[0]
-        segments = rig.skeleton.segments(chunk.world[idx]) if framed else None
+        draw = idx
+        if skip is not None:
+            draw = np.array([i for i in idx if not skip(int(chunk.frames[i]))], dtype=np.int64)
+            if skipped is not None and len(idx) > len(draw):
+                skipped(len(idx) - len(draw))
+        segments = rig.skeleton.segments(chunk.world[draw]) if framed else None
         for m, pos in enumerate(positions):
-            kept = pos[idx]
             if npys:
                 first = int(chunk.frames[idx[0]]) - start
-                npys[m].write(first, kept)
-                _release(npys[m], first + len(idx))
-            if framed:
-                write(m, chunk.frames[idx], kept, segments)
+                npys[m].write(first, pos[idx])
+            if framed and len(draw):
+                write(m, chunk.frames[draw], pos[draw], segments)
         if extra is not None:
             extra(chunk, keep, positions)
         if bar is not None:

@@ -12,7 +12,9 @@ from golden import BASELINE, RUNS, ccm, render
 def test_samples_match_their_golden_frames(name, tmp_path, capsys):
     out = tmp_path / name
     assert render(name, out) == 0
-    status = ccm(["check", BASELINE / name, out, "--tol", "1e-9"])
+    # Vertices to 1e-9; pixels to a small RMS, since a change of 1e-14 in a
+    # position may flip an antialiased edge pixel while every vertex agrees.
+    status = ccm(["check", BASELINE / name, out, "--tol", "1e-9", "--tol-rms", "0.5"])
     assert status == 0, capsys.readouterr().out
 
 

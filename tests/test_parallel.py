@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -43,7 +45,7 @@ def test_jobs_1_and_2_write_identical_files(files, tmp_path, method):
     assert 61 >= parallel.MIN_POOL_FRAMES
     one = tree(deform(*files, tmp_path / "one", "--method", method, "--jobs", "1"))
     two = tree(deform(*files, tmp_path / "two", "--method", method, "--jobs", "2"))
-    assert len(one) == 3 * 61 + 1
+    assert len(one) == 3 * 61 + 2  # frames, vertices.npy and manifest.json
     assert one.keys() == two.keys()
     assert all(one[k] == two[k] for k in one)
     assert not any(".ccm-tmp-" in k for k in two)
@@ -61,9 +63,14 @@ def test_shards_concatenate_to_the_full_run(files, tmp_path):
         name = f"ccm/vertices_{a:05d}-{b:05d}.npy"
         npy.append(np.load(out / name))
         del part[name]
+        # Each shard describes itself in a manifest of its own name.
+        manifest = json.loads(part.pop(f"manifest_{a:05d}-{b:05d}.json"))
+        assert manifest["complete"] and manifest["run"]["frames"] == [a, b]
+        assert len(manifest["files"]) == 3 * (b - a) + 1
         assert not shards.keys() & part.keys()
         shards.update(part)
     full_npy = full.pop("ccm/vertices.npy")
+    full.pop("manifest.json")
     assert shards.keys() == full.keys()
     assert all(shards[k] == full[k] for k in full)
     joined = np.concatenate(npy)

@@ -17,6 +17,7 @@ import click
 import numpy as np
 
 from ccm_cli import metrics, panels, pipeline, runner
+from ccm_cli.commands.options import check_size, run_options, start_manifest
 from ccm_cli.errors import UsageError
 from ccm_cli.output import atomic_write, frame_name, frame_width
 from ccm_cli.render import encode_png
@@ -41,9 +42,14 @@ class CompareOutputs:
     overlay, gif : bool
     """
 
-    def __init__(self, job, out: Path, views, *, size: int, overlay: bool, gif: bool):
+    def __init__(
+        self, job, out: Path, views, *, size: int, overlay: bool, gif: bool, resume: bool = False
+    ):
         self.job = job
         self.out = out
+        self.resume = resume
+        #: every file written (or kept, resuming), for the manifest
+        self.files: list[Path] = []
         self.folder = out / "compare"
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
@@ -80,8 +86,12 @@ class CompareOutputs:
         segments = self.job.rig.skeleton.segments(chunk.world)
         for i in idx:
             frame = int(chunk.frames[i])
+            path = self.folder / frame_name(frame, self.width, "png")
+            self.files.append(path)
+            if self.resume and self.gif is None and path.exists():
+                continue
             rgb = self.renderer.rgb([pos[i] for pos in positions], segments[i], frame)
-            atomic_write(self.folder / frame_name(frame, self.width, "png"), encode_png(rgb))
+            atomic_write(path, encode_png(rgb))
             if self.gif is not None:
                 self.gif.write(rgb)
 
@@ -93,6 +103,7 @@ class CompareOutputs:
         """Write metrics.csv, metrics.png and the GIF; return the summaries."""
         if self.gif is not None:
             self.gif.close()
+            self.files.append(self.gif.path)
         frames = np.concatenate(self.frames) if self.frames else np.zeros(0, dtype=np.int64)
         joined = [
             {name: np.concatenate([getattr(m, name) for m in chunks]) for name in metrics.NAMES}
@@ -111,6 +122,7 @@ class CompareOutputs:
         atomic_write(self.out / "metrics.csv", "".join(rows).encode())
         series = [{**v, "simple": v["simple"].astype(np.float64)} for v in joined]
         atomic_write(self.out / "metrics.png", panels.metrics_png(frames, self.labels, series))
+        self.files += [self.out / "metrics.csv", self.out / "metrics.png"]
         return [
             metrics.summarize(spec.text, spec.name, self.job.rig, chunks)
             for spec, chunks in zip(self.job.specs, self.results, strict=True)
@@ -174,25 +186,12 @@ def _specs(text: str) -> list:
     show_default=True,
     help="Comma-separated method specs, e.g. lbs,dqs,ccm:tension=0.5,ccm.",
 )
-@click.option("-o", "--out", default="ccm-out", show_default=True, help="Output folder.")
-@click.option(
-    "--format",
-    "fmt",
-    default="svg,png,csv",
-    show_default=True,
-    help="Outputs per method, any of svg, png, csv, npy.",
-)
-@click.option(
-    "--frames", default=None, help="Frames A:B to write (A <= n < B); either side optional."
-)
-@click.option(
-    "--size", default=512, show_default=True, type=int, help="PNG size per panel (longer side, px)."
-)
+@run_options(size_help="PNG size per panel (longer side, px).")
 @click.option(
     "--overlay", is_flag=True, help="Draw every method's outline on one panel, one colour each."
 )
 @click.option("--gif", is_flag=True, help="Also write OUT/compare.gif of the compare frames.")
-def command(rig, anim, methods, out, fmt, frames, size, overlay, gif):
+def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, gif):
     """Compare deformation methods on RIG and ANIM, side by side, with metrics.
 
     Writes each spec's frames as `ccm deform` does (OUT/<label>/), the methods
@@ -203,20 +202,38 @@ def command(rig, anim, methods, out, fmt, frames, size, overlay, gif):
     """
     specs = _specs(methods)
     formats_ = runner.parse_formats(fmt)
-    if not 16 <= size <= 8192:
-        raise UsageError(f"--size {size}: expected a PNG size from 16 to 8192 pixels")
+    size = check_size(size)
     job = runner.Job(rig, anim, specs, warn=_warn)
     frame_range = runner.parse_frames(frames, job.count)
     out = Path(out)
     runner.check_outputs_apart(out, [s.label for s in specs] + ["compare"], [rig, anim])
     show = runner.show_progress()
     views = job.scan(show=show)
-    outputs = CompareOutputs(job, out, views, size=size, overlay=overlay, gif=gif)
+    manifest, resuming = start_manifest(
+        out,
+        job,
+        command="compare",
+        frames=frame_range,
+        options={"formats": list(formats_), "size": size, "overlay": overlay, "gif": gif},
+        resume=resume,
+        warn=_warn,
+    )
+    outputs = CompareOutputs(job, out, views, size=size, overlay=overlay, gif=gif, resume=resuming)
     try:
-        runner.write_frames(
-            job, out, views, formats_, frame_range, size=size, show=show, extra=outputs.chunk
+        files = runner.write_frames(
+            job,
+            out,
+            views,
+            formats_,
+            frame_range,
+            size=size,
+            show=show,
+            extra=outputs.chunk,
+            jobs=jobs,
+            resume=resuming,
         )
         summaries = outputs.finish()
+        manifest.finish(files + outputs.files)
     except BaseException:
         outputs.abort()
         raise

@@ -1,0 +1,70 @@
+"""Options shared by the commands that run a job (`deform`, `compare`), and
+the manifest bookkeeping around their writing pass."""
+
+from __future__ import annotations
+
+import functools
+
+import click
+
+from ccm_cli.errors import UsageError
+from ccm_cli.manifest import Manifest
+
+
+def check_size(size: int) -> int:
+    if not 16 <= size <= 8192:
+        raise UsageError(f"--size {size}: expected a PNG size from 16 to 8192 pixels")
+    return size
+
+
+def run_options(*, size_help: str):
+    """-o/--out, --format, --frames, --size, --jobs and --resume."""
+
+    def decorate(command):
+        options = [
+            click.option(
+                "-o", "--out", default="ccm-out", show_default=True, help="Output folder."
+            ),
+            click.option(
+                "--format",
+                "fmt",
+                default="svg,png,csv",
+                show_default=True,
+                help="Outputs per method, any of svg, png, csv, npy.",
+            ),
+            click.option(
+                "--frames",
+                default=None,
+                help="Frames A:B to write (A <= n < B); either side optional.",
+            ),
+            click.option("--size", default=512, show_default=True, type=int, help=size_help),
+            click.option(
+                "--jobs",
+                "-j",
+                default=None,
+                type=click.IntRange(min=1),
+                help="Worker processes drawing SVG/PNG/CSV frames [default: the number of cores].",
+            ),
+            click.option(
+                "--resume",
+                is_flag=True,
+                help="Keep the frames an interrupted run of the same inputs and options "
+                "already wrote into OUT; write the rest.",
+            ),
+        ]
+        return functools.reduce(lambda c, option: option(c), reversed(options), command)
+
+    return decorate
+
+
+def start_manifest(out, job, *, command: str, frames, options: dict, resume: bool, warn):
+    """The run's manifest, written as started; with ``resume``, whether OUT
+    holds the same run to resume (a different one is a usage error)."""
+    manifest = Manifest.for_job(out, job, command=command, frames=frames, options=options)
+    resuming = resume and manifest.resumable()
+    if resume and not resuming:
+        warn(
+            f"--resume: no earlier run in {str(out)!r} ({manifest.path.name}); writing every frame"
+        )
+    manifest.begin()
+    return manifest, resuming
