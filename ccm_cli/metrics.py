@@ -67,10 +67,6 @@ def _row_sums(a: np.ndarray) -> np.ndarray:
     return np.cumsum(a, axis=-1)[..., -1]
 
 
-def _wrap_degrees(d: np.ndarray) -> np.ndarray:
-    return d - 360.0 * np.round(d / 360.0)
-
-
 class Metrics:
     """The metrics of one rig, measured frame by frame.
 
@@ -144,13 +140,13 @@ class Metrics:
         """Which named poses (with sample targets) each frame is at, (F, P) bool.
 
         Every bone channel within `tol.POSE_MATCH` of the pose's offsets, the
-        channels a pose does not name at their defaults; rotations compare
-        modulo 360 degrees (the same bone matrices).
+        channels a pose does not name at their defaults (SPEC §7, literally:
+        a rotation 360° away is another pose of the animation, not this one).
         """
         out = np.zeros((len(poses), len(self.pose_names)), dtype=bool)
         for k, name in enumerate(self.pose_names):
             pose = self.rig.poses[name]
-            rot = np.abs(_wrap_degrees(poses.rotation - pose.rotation)) <= tol.POSE_MATCH
+            rot = np.abs(poses.rotation - pose.rotation) <= tol.POSE_MATCH
             trans = np.abs(poses.translation - pose.translation) <= tol.POSE_MATCH
             scale = np.abs(poses.scale - pose.scale) <= tol.POSE_MATCH
             out[:, k] = rot.all(axis=1) & trans.all(axis=(1, 2)) & scale.all(axis=(1, 2))

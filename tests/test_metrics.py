@@ -106,17 +106,17 @@ def test_a_crossed_outline_is_not_simple_and_overlapping_parts_are():
 def test_sample_error_at_named_poses_only():
     data = _rig()
     m = Metrics(data)
-    # up, almost up, up + 360, and "up" with an unnamed channel moved.
+    # up, almost up, up + 360 (another pose: SPEC §7 compares offsets), and
+    # "up" with an unnamed channel moved.
     poses = _poses(data, [90.0, 90.0 + 1e-6, 450.0, 90.0])
     poses.translation[3, data.bone_index["root"]] = [0.5, 0.0]
     matches = m.matches(poses)
-    assert matches.tolist() == [[True, False], [False, False], [True, False], [False, False]]
+    assert matches.tolist() == [[True, False], [False, False], [False, False], [False, False]]
     points = np.repeat(data.rest[None], 4, axis=0)
     r = m.measure(points, matches)
     # At "up": cluster targets (10, 1), (13, 1) and the PSD target (10, 3) for vertex 0.
     assert r.sample_error[0] == pytest.approx(3.0)
-    assert r.sample_error[2] == pytest.approx(3.0)
-    assert np.isnan(r.sample_error[[1, 3]]).all()
+    assert np.isnan(r.sample_error[[1, 2, 3]]).all()
 
 
 def test_sample_error_is_zero_on_target():
