@@ -342,25 +342,33 @@ def render() -> dict[str, str]:
     return {"rig.json": dumps(build_rig()) + "\n", "anim.json": dumps(build_anim()) + "\n"}
 
 
-def write_sample(out_dir: Path) -> list[Path]:
-    """Write rig.json and anim.json into out_dir (created if missing)."""
+def write_sample(out_dir: Path, files: dict[str, str] | None = None) -> list[Path]:
+    """Write the sample's files (by default this one's `render`) into out_dir
+    (created if missing)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, text in render().items():
+    for name, text in (render() if files is None else files).items():
         path = out_dir / name
         path.write_text(text, encoding="utf-8", newline="\n")
         written.append(path)
     return written
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(
+    argv: list[str] | None = None,
+    *,
+    script: str = "make_cylinder.py",
+    sample: str = "cylinder",
+    files=render,
+) -> int:
+    """``python samples/SCRIPT [OUT_DIR]``: write the sample, by default into samples/SAMPLE."""
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) > 1:
-        print("usage: python samples/make_cylinder.py [OUT_DIR]", file=sys.stderr)
+        print(f"usage: python samples/{script} [OUT_DIR]", file=sys.stderr)
         return 2
-    out_dir = Path(argv[0]) if argv else Path(__file__).resolve().parent / "cylinder"
-    for path in write_sample(out_dir):
+    out_dir = Path(argv[0]) if argv else Path(__file__).resolve().parent / sample
+    for path in write_sample(out_dir, files()):
         print(path)
     return 0
 

@@ -540,25 +540,11 @@ def render() -> dict[str, str]:
 
 def write_sample(out_dir: Path) -> list[Path]:
     """Write rig.json and anim.json into out_dir (created if missing)."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, text in render().items():
-        path = out_dir / name
-        path.write_text(text, encoding="utf-8", newline="\n")
-        written.append(path)
-    return written
+    return _cyl.write_sample(out_dir, render())
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if len(argv) > 1:
-        print("usage: python samples/make_figure.py [OUT_DIR]", file=sys.stderr)
-        return 2
-    out_dir = Path(argv[0]) if argv else HERE / "figure"
-    for path in write_sample(out_dir):
-        print(path)
-    return 0
+    return _cyl.main(argv, script="make_figure.py", sample="figure", files=render)
 
 
 if __name__ == "__main__":
