@@ -32,7 +32,7 @@ from rigs import strip_anim, strip_rig  # noqa: E402
 
 from ccm_cli import formats, pipeline, runner  # noqa: E402
 from ccm_cli.model import RigData  # noqa: E402
-from ccm_cli.parallel import default_jobs  # noqa: E402
+from ccm_cli.parallel import default_jobs, start_method  # noqa: E402
 
 METHODS = ("lbs", "psd", "ccm", "dqs")
 
@@ -44,17 +44,18 @@ def build(n, bones, frames):
 
 
 def engine_rate(rig, animator, spec, repeats):
-    """Best vertex-frames/s over ``repeats`` full passes (the machine is shared)."""
+    """Best vertex-frames/s over ``repeats`` full passes (the machine is shared),
+    after one untimed pass: building the method and the buffers kept between
+    chunks is start-up."""
     method = pipeline.parse_spec(spec).build(rig)
-    best = np.inf
-    for _ in range(repeats):
-        evaluator = pipeline.Evaluator(rig, animator, [method])
-        evaluator.skinning  # noqa: B018 - built once per rig: start-up
+    evaluator = pipeline.Evaluator(rig, animator, [method])
+    times = []
+    for _ in range(repeats + 1):
         t = time.perf_counter()
         for _chunk in evaluator.run():
             pass
-        best = min(best, time.perf_counter() - t)
-    return rig.n * animator.count / best
+        times.append(time.perf_counter() - t)
+    return rig.n * animator.count / min(times[1:])
 
 
 def python_loop_rate(rig, animator, frames=3):
@@ -152,7 +153,11 @@ def main(argv=None):
         ]
     )
 
-    print(f"ccm bench: {os.cpu_count()} cores, numpy {np.__version__}, float64")
+    blas_env = {k: v for k, v in os.environ.items() if k.startswith("OPENBLAS")}
+    print(
+        f"ccm bench: {os.cpu_count()} cores, numpy {np.__version__}, float64, "
+        f"render workers by {start_method()}, OPENBLAS env: {blas_env or 'none'}"
+    )
     copy = copy_rate()
     small, small_anim = build(1000, 16, 10)
     loop = python_loop_rate(small, small_anim)
@@ -183,16 +188,32 @@ def main(argv=None):
             )
     table(rows, ["vertices", "bones", "frames", "method", "M vf/s", "vs loop", "vs copy", "ns/vf"])
 
-    # Linearity in frames: the same rig over twice the frames costs twice.
-    n, bones = (10_000, 16)
+    # Growth: time per frame against frames, vertices and bones (one at a time).
+    # Linear in frames and vertices: constant ns per vertex-frame; the GEMM of
+    # LBS grows with the bones that weigh, the rest of the work does not.
     rows = []
-    for f in (frames // 2, frames, 2 * frames):
+    base_n, base_b = (5_000, 16) if quick else (10_000, 16)
+    grid = [(base_n, base_b, f) for f in (frames // 2, frames, 2 * frames)]
+    grid += [(n, base_b, frames) for n in (base_n // 2, 2 * base_n)]
+    grid += [(base_n, b, frames) for b in (2 * base_b, 4 * base_b)]
+    for n, bones, f in grid:
         rig, animator = build(n, bones, f)
-        for spec in ("lbs", "ccm"):
-            t = rig.n * f / engine_rate(rig, animator, spec, repeats)
-            rows.append([f"{n:,}", bones, f, spec, f"{t * 1e3:.0f}", f"{t / f * 1e6:.0f}"])
-    print("cost against frames (linear: constant time per frame)")
-    table(rows, ["vertices", "bones", "frames", "method", "total ms", "us/frame"])
+        for spec in METHODS:
+            rate = engine_rate(rig, animator, spec, repeats)
+            t = rig.n * f / rate
+            rows.append(
+                [
+                    f"{n:,}",
+                    bones,
+                    f,
+                    spec,
+                    f"{t * 1e3:.0f}",
+                    f"{t / f * 1e6:.0f}",
+                    f"{1e9 / rate:.1f}",
+                ]
+            )
+    print("cost against frames, vertices and bones (linear: constant ns/vf down each group)")
+    table(rows, ["vertices", "bones", "frames", "method", "total ms", "us/frame", "ns/vf"])
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -2,19 +2,34 @@
 
 The parent evaluates the chunks (the engine is BLAS- and numpy-bound and gains
 nothing from more processes); the frame files (SVG, PNG, CSV) are drawn and
-encoded by a pool of workers, each holding one `render.FrameRenderer` per
+encoded by ``jobs - 1`` worker processes *and by the parent itself*: evaluation
+of the small rigs one draws takes a few per cent of the drawing, so a parent
+that only fed the workers would leave its core idle, and a parent that draws
+from the first frame hides the workers' start-up (~1 s: an interpreter, numpy
+and matplotlib each). Each worker holds one `render.FrameRenderer` per
 method, built once in the pool's initializer and reused for every frame. A
 task is a batch of consecutive frames of one method: positions and bone
-segments as compact float64 arrays, never one frame at a time. Workers write
-their files themselves (`output.atomic_write`), so only frame counts travel
-back.
+segments as compact float64 arrays, never one frame at a time. The parent
+keeps every worker's queue a couple of tasks deep and draws any batch that
+finds the queues full itself, so the load balances without a schedule.
+Workers write their files themselves (`output.atomic_write`), so only frame
+counts travel back.
 
-Workers are started with the "spawn" context: forking a parent that runs BLAS
-threads can deadlock. They ignore SIGINT, so Ctrl-C reaches the parent alone,
-which terminates the pool and removes the workers' half-written temporary
-files. A run with one job, or with too few frames to repay the pool's start-up
-(~1 s: an interpreter, numpy and matplotlib per worker), renders in-process
-through the same `FrameWriter`, so the bytes never depend on ``--jobs``.
+Workers are forked where that is known to be safe, and spawned elsewhere
+(`start_method`). A forked worker starts in milliseconds with matplotlib
+already imported, where a spawned one spends ~1 s of a core importing it, which
+on two cores cost a third of the speed-up of a 240-frame run
+(docs/performance.md). Forking a process with BLAS threads is what can
+deadlock: an OpenMP runtime (MKL, or an OpenBLAS built with OpenMP) in the
+child finds thread state the fork did not copy. numpy's own wheels use a
+pthreads OpenBLAS, which stops its threads in a ``pthread_atfork`` handler
+before the fork, and the parent runs no other thread; so `start_method` forks
+only on Linux with numpy on a pthreads OpenBLAS. Workers ignore SIGINT (set
+before they start, so forked and spawned ones alike inherit it), so Ctrl-C
+reaches the parent alone, which terminates the pool and removes the workers'
+half-written temporary files. A run with one job, or with too few frames to
+repay a pool, renders in-process through the same `FrameWriter`, so the
+bytes never depend on ``--jobs``.
 """
 
 from __future__ import annotations
@@ -22,6 +37,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
+import warnings
 from collections import deque
 from pathlib import Path
 
@@ -33,14 +50,18 @@ from ccm_cli.output import TEMP_PREFIX, CsvWriter, atomic_write, frame_name
 
 #: Frame formats drawn per frame (npy is one array, written by the parent).
 FRAME_FORMATS = ("svg", "png", "csv")
-#: Frames per task: enough to amortize a task's pickling, few enough that a
-#: chunk of a small rig (up to 256 frames) still spreads over the workers.
-TASK_FRAMES = 16
+#: Frames per task: enough to amortize a task's pickling (8 frames of 1,000
+#: vertices are 128 kB), few enough that the last tasks, which the parent
+#: waits for, are short.
+TASK_FRAMES = 8
 #: Below this many frame files a pool does not repay its start-up.
 MIN_POOL_FRAMES = 48
-#: In-process seconds of drawing below which a pool does not repay its
-#: start-up (~1 s per worker, in parallel) and the pickling of positions.
-MIN_POOL_SECONDS = 3.0
+#: In-process seconds of drawing below which a pool of spawned workers does
+#: not repay their start-up (~1 s each, in parallel, while the parent draws).
+MIN_POOL_SECONDS = 2.0
+#: The same for forked workers, which start in milliseconds; the bound is
+#: their first frame (matplotlib's figure) and the pickling of positions.
+MIN_FORK_POOL_SECONDS = 0.25
 #: Rough in-process costs measured on the 2-core reference machine
 #: (docs/performance.md): a 512 px PNG frame, and SVG or CSV text per vertex.
 PNG_SECONDS = 0.008
@@ -56,11 +77,37 @@ def worth_a_pool(files: int, formats, n_vertices: int, size: int = 512) -> bool:
         for f in formats
         if f in FRAME_FORMATS
     )
-    return files * per_frame >= MIN_POOL_SECONDS
+    least = MIN_POOL_SECONDS
+    if start_method() == "fork":
+        least = min(least, MIN_FORK_POOL_SECONDS)
+    return files * per_frame >= least
 
 
-#: Tasks in flight per worker: bounds the parent's memory on long runs.
-TASKS_PER_WORKER = 3
+#: Tasks queued per worker: one to draw and one waiting, so a worker never
+#: waits for the parent, which draws the batches that find the queues full.
+TASKS_PER_WORKER = 2
+
+
+#: "fork" or "spawn"; None chooses by `start_method`.
+START_METHOD: str | None = None
+
+
+def start_method() -> str:
+    """ "fork" on Linux when numpy's BLAS is a pthreads OpenBLAS (fork-safe),
+    else "spawn"."""
+    if START_METHOD is not None:
+        return START_METHOD
+    if not sys.platform.startswith("linux"):
+        return "spawn"
+    try:
+        blas = np.__config__.CONFIG["Build Dependencies"]["blas"]
+        name = str(blas.get("name", "")).lower()
+        config = str(blas.get("openblas configuration", "")).lower()
+    except (AttributeError, KeyError, TypeError):
+        return "spawn"
+    if "openblas" in name and "openmp" not in config:
+        return "fork"
+    return "spawn"
 
 
 def default_jobs() -> int:
@@ -130,39 +177,55 @@ def _work(method: int, frames, positions, segments):
 
 
 class RenderPool:
-    """A pool of `jobs` workers writing frames through copies of ``writer``.
+    """``jobs - 1`` worker processes and the parent writing frames through
+    copies of ``writer``.
 
     Use as a context manager; `submit` batches of frames, `drain` at the end.
     ``done(k)`` is called in the parent as batches of k frames complete
     (progress bars). Leaving the block by an exception (Ctrl-C) terminates the
-    workers at once and removes their temporary files.
+    workers at once and removes their temporary files (the parent's own are
+    the caller's, as with one job).
     """
 
     def __init__(self, writer: FrameWriter, jobs: int, done=lambda k: None):
         self.writer = writer
         self.jobs = jobs
+        self.workers = max(1, jobs - 1)
         self.done = done
         self.pending: deque = deque()
         self.pool = None
         self.pids: list[int] = []
 
     def __enter__(self) -> RenderPool:
-        context = multiprocessing.get_context("spawn")
-        # Spawned interpreters inherit an ignored SIGINT, so a Ctrl-C that reaches
-        # the process group while a worker is still importing cannot raise there.
+        context = multiprocessing.get_context(start_method())
+        # Workers inherit an ignored SIGINT, so a Ctrl-C that reaches the process
+        # group while a worker is still starting cannot raise there.
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
-            self.pool = context.Pool(self.jobs, initializer=_init_worker, initargs=(self.writer,))
+            with warnings.catch_warnings():
+                # Python >= 3.12 warns on any fork of a process with threads; the
+                # BLAS threads are the known-safe case in the module's notes.
+                warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead")
+                self.pool = context.Pool(
+                    self.workers, initializer=_init_worker, initargs=(self.writer,)
+                )
         finally:
             signal.signal(signal.SIGINT, previous)
         self.pids = [p.pid for p in self.pool._pool]
         return self
 
     def submit(self, method: int, frames, positions: np.ndarray, segments: np.ndarray) -> None:
+        """Queue batches of `TASK_FRAMES` frames to the workers; draw in the
+        parent each batch that finds every worker's queue full."""
         for lo in range(0, len(frames), TASK_FRAMES):
             hi = lo + TASK_FRAMES
-            while len(self.pending) >= TASKS_PER_WORKER * self.jobs:
+            while self.pending and self.pending[0].ready():
                 self._collect(self.pending.popleft())
+            if len(self.pending) >= TASKS_PER_WORKER * self.workers:
+                self.done(
+                    self.writer.write(method, frames[lo:hi], positions[lo:hi], segments[lo:hi])
+                )
+                continue
             args = (
                 method,
                 np.asarray(frames[lo:hi]),

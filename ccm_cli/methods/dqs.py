@@ -20,6 +20,7 @@ import numpy as np
 from ccm_cli import tol
 from ccm_cli.errors import InputError
 from ccm_cli.methods import Chunk, Method, register
+from ccm_cli.methods.lbs import TRANSPOSE_BLOCK_BYTES
 
 
 def rotation_angles(linear: np.ndarray) -> np.ndarray:
@@ -80,29 +81,120 @@ def rigid_error(skin: np.ndarray) -> np.ndarray:
     )
 
 
-def blend(weights: np.ndarray, bones: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Per-vertex blend of bone dual complex numbers, normalized.
+#: Vertices per block of the blend: a block's product and its temporaries
+#: (vertices x chunk frames) stay in L2.
+BLOCK_VERTICES = 512
+
+
+class Blend:
+    """DQS for one rig's points as dense products, built once per rig.
+
+    The hemisphere flip of bone j for a vertex is ``sign(r_j . r_pivot)``
+    (real parts), which depends on the frame and on the vertex only through
+    its pivot (largest-weight) bone. So the vertices are grouped by pivot, and
+    a group's blend, with its flipped ``q_j``, is linear in the weights: for
+    ``v0 = x + iy`` as a complex number, real part ``r = sum w_j r_j`` and dual
+    part ``d = sum w_j d_j`` (``r_j = c_j + i s_j``, ``d_j = d_xj + i d_yj``),
+    the normalized blend moves ``v0`` to
+
+        v' = r (r v0 + 2 d) / |r|^2
+
+    (rotation ``r^2/|r|^2``, translation ``2 r d/|r|^2``). Both ``u = r v0 + 2d``
+    and ``r`` come out of one GEMM per block of a group, ``G @ R`` with
+    ``G[v, (j, c)] = w_vj (x, y, 1)_c`` (as in LBS) and ``R`` holding, per frame,
+    the flipped ``[[c, -s, 2 d_x], [s, c, 2 d_y]]`` for ``u`` and ``(c, s)`` on
+    the homogeneous row for ``r``. Block shapes are fixed by the rig, so a
+    frame's bits depend only on the chunk's size.
 
     Parameters
     ----------
-    weights : (n, K) float, each vertex's influences, largest first (0 pads)
-    bones : (n, K) int, their bones; column 0 is the vertex's pivot
-    q : (F, B, 4) float, per frame and bone
-
-    Returns
-    -------
-    (F, n, 4) float, unit dual complex numbers
+    weights : (n, B) float
+    rest : (n, 2) float
     """
-    pivot = q[:, bones[:, 0]]  # (F, n, 4)
-    out = np.zeros(pivot.shape)
-    # A loop over the few influences per vertex, not over vertices or frames.
-    for k in range(bones.shape[1]):
-        qk = q[:, bones[:, k]]
-        same = qk[..., 0] * pivot[..., 0] + qk[..., 1] * pivot[..., 1] >= 0.0
-        w = np.where(same, weights[:, k], -weights[:, k])
-        out += w[..., None] * qk
-    norm = np.hypot(out[..., 0], out[..., 1])
-    return out / norm[..., None]
+
+    def __init__(self, weights: np.ndarray, rest: np.ndarray):
+        n = len(rest)
+        # The pivot: the first of the largest weights (a stable sort's first pick).
+        pivot = np.argmax(weights, axis=1)
+        homo = np.concatenate([rest, np.ones((n, 1))], axis=1)
+        order, pair_pivot, pair_bone, self.blocks = [], [], [], []
+        for p in np.unique(pivot):
+            members = np.nonzero(pivot == p)[0]
+            bones = np.nonzero(np.any(weights[members] > 0, axis=0))[0]
+            first_pair, first_row = len(pair_bone), sum(map(len, order))
+            pair_pivot += [p] * len(bones)
+            pair_bone += bones.tolist()
+            for lo in range(0, len(members), BLOCK_VERTICES):
+                rows = members[lo : lo + BLOCK_VERTICES]
+                w = weights[rows][:, bones]
+                g = np.ascontiguousarray(
+                    (w[:, :, None] * homo[rows][:, None, :]).reshape(len(rows), -1)
+                )
+                row = first_row + lo
+                self.blocks.append((row, row + len(rows), 3 * first_pair, 3 * len(pair_bone), g))
+            order.append(members)
+        #: rows of the vertex-major result, in vertex order
+        self.order = np.concatenate(order)
+        self.row = np.empty(n, dtype=np.int64)
+        self.row[self.order] = np.arange(n)
+        self.pair_pivot = np.array(pair_pivot, dtype=np.int64)
+        self.pair_bone = np.array(pair_bone, dtype=np.int64)
+        self._frames = None
+
+    def _buffers(self, f: int) -> None:
+        if self._frames == f:
+            return
+        n, pairs = len(self.row), len(self.pair_bone)
+        self._frames = f
+        self._r = np.zeros((pairs, 3, 2, f, 2))  # the zeros (rows x, y for r) stay zero
+        self._product = np.empty((BLOCK_VERTICES, 4 * f))
+        self._by_row = np.empty((n, f), dtype=np.complex128)
+        # The transpose back to vertex order, by blocks that stay in L2: a
+        # slice where a block's rows are consecutive, else a gather.
+        step = max(64, TRANSPOSE_BLOCK_BYTES // (16 * max(f, 1)))
+        self._transpose = []
+        for lo in range(0, n, step):
+            rows = self.row[lo : lo + step]
+            if np.all(np.diff(rows) == 1):
+                rows = slice(int(rows[0]), int(rows[-1]) + 1)
+            self._transpose.append((lo, lo + step, rows))
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """Positions (F, n, 2) for bone dual complex numbers ``q`` (F, B, 4)."""
+        f = q.shape[0]
+        self._buffers(f)
+        qb = q[:, self.pair_bone]  # (F, P, 4)
+        qp = q[:, self.pair_pivot]
+        same = qb[..., 0] * qp[..., 0] + qb[..., 1] * qp[..., 1] >= 0.0
+        qs = (qb * np.where(same, 1.0, -1.0)[..., None]).transpose(1, 2, 0)  # (P, 4, F)
+        c, s = qs[:, 0], qs[:, 1]
+        r = self._r
+        r[:, 0, 0, :, 0] = c
+        r[:, 0, 0, :, 1] = s
+        np.negative(s, out=r[:, 1, 0, :, 0])
+        r[:, 1, 0, :, 1] = c
+        np.multiply(qs[:, 2], 2.0, out=r[:, 2, 0, :, 0])
+        np.multiply(qs[:, 3], 2.0, out=r[:, 2, 0, :, 1])
+        r[:, 2, 1, :, 0] = c
+        r[:, 2, 1, :, 1] = s
+        flat = r.reshape(-1, 4 * f)
+        by_row = self._by_row
+        for row_lo, row_hi, lo, hi, g in self.blocks:
+            m = row_hi - row_lo
+            product = np.matmul(g, flat[lo:hi], out=self._product[:m])
+            z = product.view(np.complex128)  # (m, 2F): u, then r
+            u, real = z[:, :f], z[:, f:]
+            norm2 = real.real * real.real
+            norm2 += real.imag * real.imag
+            np.divide(1.0, norm2, out=norm2)
+            dest = by_row[row_lo:row_hi]
+            np.multiply(u, real, out=dest)
+            moved = dest.view(np.float64).reshape(m, f, 2)
+            np.multiply(moved, norm2[..., None], out=moved)
+        out = np.empty((f, len(self.row)), dtype=np.complex128)
+        for lo, hi, rows in self._transpose:
+            out[:, lo:hi] = by_row[rows].T
+        return out.view(np.float64).reshape(f, -1, 2)
 
 
 @register
@@ -111,13 +203,8 @@ class DQS(Method):
 
     def __init__(self, rig, settings):
         super().__init__(rig, settings)
-        w = rig.weights
-        k = max(1, int(np.max(np.count_nonzero(w > 0, axis=1))))
-        # Influences by decreasing weight; ties keep bone order (stable sort).
-        order = np.argsort(-w, axis=1, kind="stable")[:, :k]
-        self.bones = order
-        self.weights = np.take_along_axis(w, order, axis=1)
-        self.used = np.any(w > 0, axis=0)  # (B,) bones that carry weight
+        self.blend = Blend(rig.weights, rig.rest)
+        self.used = np.any(rig.weights > 0, axis=0)  # (B,) bones that carry weight
 
     def check(self, chunk: Chunk) -> None:
         bad = (rigid_error(chunk.skin) > tol.RIGID_MOTION) & self.used  # (F, B)
@@ -134,5 +221,4 @@ class DQS(Method):
         )
 
     def evaluate(self, chunk: Chunk) -> np.ndarray:
-        q = dual_complex(chunk.skin)  # (F, B, 4)
-        return apply_dual_complex(blend(self.weights, self.bones, q), self.rig.rest[None])
+        return self.blend(dual_complex(chunk.skin))
