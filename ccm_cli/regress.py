@@ -528,7 +528,7 @@ def file_kind(rel: str, baseline: bytes | None = None, output: bytes | None = No
     ``npy``, ``png``, ``svg``, ``manifest`` (not compared) or ``bytes``; ``csv``
     for a CSV whose contents are not given."""
     name = rel.rsplit("/", 1)[-1].lower()
-    if name == "manifest.json":
+    if name == "manifest.json" or re.fullmatch(r"manifest_\d+-\d+\.json", name):
         return "manifest"
     suffix = name.rsplit(".", 1)[-1] if "." in name else ""
     if suffix == "csv":

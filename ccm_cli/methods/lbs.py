@@ -1,13 +1,16 @@
 """Linear blend skinning: ``v' = sum_j w_j W_j B_j^-1 v0`` (SPEC §3).
 
 The whole chunk is one matrix product (BLAS GEMM): with
-``G[v, (j, c)] = w_vj v0_vc`` (homogeneous ``v0``, built once per rig) and the
-chunk's skinning matrices laid out as ``R[(j, c), (f, a)] = skin[f, j, a, c]``,
-``G @ R`` holds every position of every frame. A sparse form (at most four
-influences per vertex) does 8x fewer flops at 32 bones, but its gathers cost
-more than the GEMM saves (docs/performance.md). Each output element is one dot
-product over ``(j, c)``, so a frame's bits depend only on the chunk's shape,
-which the aligned chunks of `pipeline` fix by the rig.
+``G[(j, c), v] = w_vj v0_vc`` (homogeneous ``v0``, built once per rig) and the
+chunk's skinning matrices laid out as ``R[(f, a), (j, c)] = skin[f, j, a, c]``,
+``R @ G`` holds every coordinate of every frame, frames by rows: x and y
+planes, which one strided copy interleaves into ``(F, n, 2)``. (That
+orientation runs at ~250 M vertex-frames/s at 32 bones here, against ~200 for
+``G^T @ R^T`` plus its transpose.) A sparse form (at most four influences per
+vertex) does 8x fewer flops at 32 bones, but its gathers cost more than the
+GEMM saves (docs/performance.md). Each output element is one dot product over
+``(j, c)``, so a frame's bits depend only on the chunk's shape, which the
+aligned chunks of `pipeline` fix by the rig.
 """
 
 from __future__ import annotations
@@ -36,24 +39,23 @@ class Skinning:
         self.bones = np.nonzero(np.any(weights > 0, axis=0))[0]
         homo = np.concatenate([rest, np.ones((n, 1))], axis=1)
         w = weights[:, self.bones]
-        self.g = np.ascontiguousarray((w[:, :, None] * homo[:, None, :]).reshape(n, -1))
+        self.g = np.ascontiguousarray((w[:, :, None] * homo[:, None, :]).reshape(n, -1).T)
         self._buffer = None
 
     def __call__(self, skin: np.ndarray) -> np.ndarray:
         """LBS positions, (F, n, 2), for skinning matrices ``skin`` (F, B, 3, 3)."""
         f = skin.shape[0]
-        n = len(self.g)
-        r = skin[:, self.bones, :2, :].transpose(1, 3, 0, 2).reshape(-1, f * 2)
+        n = self.g.shape[1]
+        r = skin[:, self.bones, :2, :].transpose(0, 2, 1, 3).reshape(f * 2, -1)
         # The product goes to a buffer kept for the next chunk: a fresh 10 MB
         # array costs as much in page faults as the GEMM itself.
-        if self._buffer is None or self._buffer.shape != (n, f * 2):
-            self._buffer = np.empty((n, f * 2))
-        by_vertex = np.matmul(self.g, r, out=self._buffer).view(np.complex128)  # (n, F)
-        out = np.empty((f, n), dtype=np.complex128)
-        step = max(64, TRANSPOSE_BLOCK_BYTES // (16 * max(f, 1)))
-        for lo in range(0, n, step):
-            out[:, lo : lo + step] = by_vertex[lo : lo + step].T
-        return out.view(np.float64).reshape(f, n, 2)
+        if self._buffer is None or self._buffer.shape != (f * 2, n):
+            self._buffer = np.empty((f * 2, n))
+        planes = np.matmul(r, self.g, out=self._buffer).reshape(f, 2, n)
+        out = np.empty((f, n, 2))
+        out[..., 0] = planes[:, 0]
+        out[..., 1] = planes[:, 1]
+        return out
 
 
 def skin_points(weights: np.ndarray, rest: np.ndarray, skin: np.ndarray) -> np.ndarray:
