@@ -38,6 +38,9 @@ class _Outline:
     basis : (r, 8) float, Hermite basis and derivative at ``u_bind``
     segments : (S,) int, the segments that hold free vertices; which : (r,) int into them
     near : (S, 4) int, fixed-vertex numbers a-1, a, a+1, a+2 (mod m) per segment
+    blocks : list of (r0, r1, c0, c1, points, derivatives): the bind basis as
+        dense blocks over runs of segments (free vertices ordered by segment),
+        so that the spline at ``u_bind`` is a few small GEMMs per chunk
     offset : (r, 2) float, bind offset from the bind spline in its (T_B, N_B) frame
     tangent_bind : (r, 2) float, T_B
     """
@@ -55,6 +58,11 @@ class _Outline:
     segments: np.ndarray | None = None
     which: np.ndarray | None = None
     near: np.ndarray | None = None
+    blocks: list | None = None
+
+
+#: Segments per dense block of the bind basis: 16 segments are 64 columns.
+BLOCK_SEGMENTS = 16
 
 
 @register
@@ -160,6 +168,10 @@ class CCM(Method):
         pos_fixed = fixed - fixed[0]
         pos = (free - fixed[0]) % n_out
         segment = np.searchsorted(pos_fixed, pos, side="right") - 1
+        # Free vertices in outline order from fixed[0], so each segment's run
+        # is consecutive (the blocks of the bind basis rely on it).
+        order = np.argsort(pos, kind="stable")
+        free, pos, segment = free[order], pos[order], segment[order]
         pos_a = pos_fixed[segment]
         pos_b = np.append(pos_fixed, n_out)[segment + 1]
         outline = _Outline(fixed, free, segment, pos, pos_a, pos_b, None, None, None)
@@ -171,9 +183,10 @@ class CCM(Method):
         bind = rig.rest[part.outline][None]  # (1, n_out, 2)
         outline.u_bind = self._fractions(outline, bind)[0]
         outline.basis = _hermite_basis(outline.u_bind)  # (r, 8)
+        outline.blocks = _basis_blocks(outline.which, outline.basis)
         fixed_bind = rig.rest[part.start + fixed][:, :, None]  # (m, 2, 1)
         s_bind, ds_bind, chord = self._spline(
-            outline, fixed_bind[outline.near], lambda: fixed_bind, outline.basis
+            outline, fixed_bind[outline.near], lambda: fixed_bind, outline.basis, blocks=None
         )
         fallback = np.array([1.0, 0.0])[None, :, None]
         tangent = self._directions(ds_bind, chord, fallback)[..., 0]  # (r, 2)
@@ -200,7 +213,9 @@ class CCM(Method):
         ok = total > self.eps
         return np.where(ok, along / np.where(ok, total, 1.0), even)
 
-    def _spline(self, outline: _Outline, near: np.ndarray, fixed_points, basis: np.ndarray):
+    def _spline(
+        self, outline: _Outline, near: np.ndarray, fixed_points, basis: np.ndarray, blocks=None
+    ):
         """Points and u-derivatives of the spline at each free vertex, and the
         chords of their segments, (r, 2, F) each.
 
@@ -213,6 +228,7 @@ class CCM(Method):
         fixed_points : callable returning all fixed points (m, 2, F), needed
             only when a knot spacing is zero (replaced by its frame's mean)
         basis : (r, 8) or (r, 8, F) float, from `_hermite_basis`
+        blocks : `_Outline.blocks` for ``basis`` (the bind basis), or None
         """
         chords = _length(near[:, 1:] - near[:, :-1], axis=2)  # (S, 3, F)
         spacing = chords if self.alpha == 1.0 else chords**self.alpha
@@ -226,19 +242,30 @@ class CCM(Method):
         h = spacing[:, 1, None]
         # Per segment P_a, P_b, h m_a, h m_b, (S, 4, 2, F); then per free vertex.
         ends = np.stack([near[:, 1], near[:, 2], h * tangent_a, h * tangent_b], 1)
-        ends = ends[outline.which]
-        r, _, _, f = ends.shape
-        if basis.ndim == 2:
-            # Points and derivatives in one pass over the ends: einsum's loop is
-            # ~6x faster than numpy's batched matmul of (2, 4) matrices, and 3x
-            # faster than eight scaled adds (each a pass over memory).
-            both = np.einsum("rjk,rkx->rjx", basis.reshape(r, 2, 4), ends.reshape(r, 4, 2 * f))
-            points = both[:, 0].reshape(r, 2, f)
-            derivative = both[:, 1].reshape(r, 2, f)
+        n_seg, _, _, f = ends.shape
+        r = len(outline.which)
+        if blocks is not None:
+            # (rows, 4 segments) @ (4 segments, 2F) per block: no per-vertex gather.
+            flat = ends.reshape(n_seg * 4, 2 * f)
+            points = np.empty((r, 2 * f))
+            derivative = np.empty((r, 2 * f))
+            for r0, r1, c0, c1, b_points, b_derivative in blocks:
+                np.matmul(b_points, flat[c0:c1], out=points[r0:r1])
+                np.matmul(b_derivative, flat[c0:c1], out=derivative[r0:r1])
+            points, derivative = points.reshape(r, 2, f), derivative.reshape(r, 2, f)
         else:
-            points = np.einsum("rkdf,rkf->rdf", ends, basis[:, :4])
-            derivative = np.einsum("rkdf,rkf->rdf", ends, basis[:, 4:])
-        return points, derivative, ends[:, 1] - ends[:, 0]
+            ends_v = ends[outline.which]
+            if basis.ndim == 2:
+                both = np.einsum(
+                    "rjk,rkx->rjx", basis.reshape(r, 2, 4), ends_v.reshape(r, 4, 2 * f)
+                )
+                points = both[:, 0].reshape(r, 2, f)
+                derivative = both[:, 1].reshape(r, 2, f)
+            else:
+                points = np.einsum("rkdf,rkf->rdf", ends_v, basis[:, :4])
+                derivative = np.einsum("rkdf,rkf->rdf", ends_v, basis[:, 4:])
+        which = outline.which
+        return points, derivative, (lambda: (ends[:, 1] - ends[:, 0])[which])
 
     def _directions(self, derivative, chord, fallback):
         """Unit tangents from spline derivatives, (r, 2, F): where one is too
@@ -247,6 +274,7 @@ class CCM(Method):
         length = _length(derivative)[:, None]
         if np.all(length > self.eps):
             return derivative / length
+        chord = chord()
         chord_length = _length(chord)[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(
@@ -274,19 +302,19 @@ class CCM(Method):
             else:
                 basis = outline.basis
             points, derivative, chord = self._spline(
-                outline, near, lambda f=fixed: out[:, f].transpose(1, 2, 0), basis
+                outline,
+                near,
+                lambda f=fixed: out[:, f].transpose(1, 2, 0),
+                basis,
+                blocks=None if self.lbs_parameter else outline.blocks,
             )
             if self.detail:
                 t = self._directions(derivative, chord, outline.tangent_bind[:, :, None])
-                o = outline.offset[:, :, None]
+                o0, o1 = outline.offset[:, 0, None], outline.offset[:, 1, None]
                 tx, ty = t[:, 0], t[:, 1]
-                points = np.stack(
-                    [
-                        points[:, 0] + o[:, 0] * tx - o[:, 1] * ty,
-                        points[:, 1] + o[:, 0] * ty + o[:, 1] * tx,
-                    ],
-                    axis=1,
-                )
+                # S(u) + [T N] offset, in place: N is T turned +90 degrees.
+                points[:, 0] += o0 * tx - o1 * ty
+                points[:, 1] += o0 * ty + o1 * tx
             out[:, part.start + outline.free] = points.transpose(2, 0, 1)
         for part, mvc in zip(rig.parts, self.mvc, strict=True):
             if mvc is not None:
@@ -346,3 +374,23 @@ def _hermite_basis(u: np.ndarray) -> np.ndarray:
     h00, h10, h01, h11 = splines.hermite_basis(u)
     d00, d10, d01, d11 = splines.hermite_basis_derivative(u)
     return np.stack([h00, h01, h10, h11, d00, d01, d10, d11], axis=1)
+
+
+def _basis_blocks(which: np.ndarray, basis: np.ndarray) -> list:
+    """The per-vertex basis ``(r, 8)`` as dense blocks over runs of
+    `BLOCK_SEGMENTS` segments: ``points[r0:r1] = b_points @ ends[c0:c1]`` with
+    the segment ends flattened to rows ``4 s + k`` (P_a, P_b, h m_a, h m_b)."""
+    blocks = []
+    n_seg = int(which.max()) + 1 if len(which) else 0
+    for s0 in range(0, n_seg, BLOCK_SEGMENTS):
+        s1 = min(s0 + BLOCK_SEGMENTS, n_seg)
+        r0, r1 = np.searchsorted(which, [s0, s1])
+        rows = np.arange(r1 - r0)
+        cols = 4 * (which[r0:r1] - s0)
+        b_points = np.zeros((r1 - r0, 4 * (s1 - s0)))
+        b_derivative = np.zeros_like(b_points)
+        for k in range(4):
+            b_points[rows, cols + k] = basis[r0:r1, k]
+            b_derivative[rows, cols + k] = basis[r0:r1, 4 + k]
+        blocks.append((int(r0), int(r1), 4 * s0, 4 * s1, b_points, b_derivative))
+    return blocks

@@ -51,15 +51,6 @@ def dual_complex(skin: np.ndarray) -> np.ndarray:
     return np.stack([c, s, 0.5 * (c * tx + s * ty), 0.5 * (c * ty - s * tx)], axis=-1)
 
 
-def apply_dual_complex(q: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply unit dual complex numbers ``(..., 4)`` to points ``(..., 2)``."""
-    c, s, dx, dy = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    cos, sin = c * c - s * s, 2.0 * c * s
-    tx, ty = 2.0 * (c * dx - s * dy), 2.0 * (c * dy + s * dx)
-    x, y = points[..., 0], points[..., 1]
-    return np.stack([cos * x - sin * y + tx, sin * x + cos * y + ty], axis=-1)
-
-
 def rigid_error(skin: np.ndarray) -> np.ndarray:
     """Largest entry of ``|linear part - nearest rotation|``, (...,)."""
     linear = skin[..., :2, :2]

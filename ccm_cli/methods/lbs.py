@@ -58,22 +58,6 @@ class Skinning:
         return out
 
 
-def skin_points(weights: np.ndarray, rest: np.ndarray, skin: np.ndarray) -> np.ndarray:
-    """LBS positions of points.
-
-    Parameters
-    ----------
-    weights : (n, B) float
-    rest : (n, 2) float
-    skin : (F, B, 3, 3) float, ``W_j B_j^-1`` per frame
-
-    Returns
-    -------
-    (F, n, 2) float
-    """
-    return Skinning(weights, rest)(skin)
-
-
 def blend_linear(weights: np.ndarray, skin: np.ndarray) -> np.ndarray:
     """The 2x2 linear parts of the blends ``M = sum_j w_j W_j B_j^-1``, one
     GEMM for the chunk.
@@ -90,21 +74,6 @@ def blend_linear(weights: np.ndarray, skin: np.ndarray) -> np.ndarray:
     f, nb = skin.shape[:2]
     lin = np.ascontiguousarray(skin[:, :, :2, :2].transpose(1, 0, 2, 3)).reshape(nb, f * 4)
     return (weights @ lin).reshape(len(weights), f, 2, 2)
-
-
-def blend_matrices(weights: np.ndarray, skin: np.ndarray) -> np.ndarray:
-    """Per-vertex blended matrices ``M = sum_j w_j W_j B_j^-1``.
-
-    Parameters
-    ----------
-    weights : (m, B) float
-    skin : (F, B, 3, 3) float
-
-    Returns
-    -------
-    (F, m, 3, 3) float
-    """
-    return np.einsum("mb,fbij->fmij", weights, skin)
 
 
 @register
