@@ -99,15 +99,29 @@ def write_rig_files(folder, n, bones, frames):
 
 
 def peak_rss_mb(args):
-    """Run ``ccm deform args`` in a child; its peak RSS in MB (getrusage of children)."""
+    """Run ``ccm deform args`` in a child; its peak RSS in MB and the seconds it took.
+
+    Measured by GNU time where there is one: a child forked from this process
+    would count this process's own pages in its peak (Linux carries the
+    high-water mark across exec), so getrusage of children is the fallback only.
+    """
     code = "import sys; from ccm_cli.cli import main; sys.argv = ['ccm'] + sys.argv[1:]; main()"
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    command = [sys.executable, "-c", code, *args]
+    gnu_time = Path("/usr/bin/time")
     t = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code, *args], check=True, stderr=subprocess.DEVNULL)
+    if gnu_time.exists():
+        done = subprocess.run(
+            [str(gnu_time), "-f", "ccm-peak-kb %M", *command],
+            check=True,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        elapsed = time.perf_counter() - t
+        line = [x for x in done.stderr.splitlines() if x.startswith("ccm-peak-kb ")][-1]
+        return int(line.split()[1]) / 1024, elapsed
+    subprocess.run(command, check=True, stderr=subprocess.DEVNULL)
     elapsed = time.perf_counter() - t
-    after = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    # ru_maxrss of children is the largest child so far: run the big one first.
-    return max(after, before) / 1024, elapsed
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, elapsed
 
 
 def writer_rate(rig_path, anim_path, fmt, jobs, frames):

@@ -49,7 +49,11 @@ class Channel:
 
     def sample(self, times: np.ndarray) -> np.ndarray:
         """Values at ``times`` (F,), shape (F, D)."""
-        times = np.asarray(times, dtype=np.float64)
+        return sample_channels([self], times)[0]
+
+    def _intervals(self, times: np.ndarray):
+        """Per time: the keys around it, the fraction between them, and the
+        Bézier parameters where that interval eases (``None`` if none does)."""
         k = len(self.t)
         i = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, k - 1)
         j = np.minimum(i + 1, k - 1)
@@ -59,13 +63,32 @@ class Channel:
         u = np.clip(u, 0.0, 1.0)
         kind = self.kind[i]
         u = np.where(kind == STEP, 0.0, u)
-        is_bez = (kind == BEZIER) & inside
-        if np.any(is_bez):
-            u = np.where(is_bez, cubic_bezier_ease(u, self.bezier[i]), u)
         # At and after the last key the value holds at the last key's value.
         u = np.where(times >= self.t[-1], 1.0, u)
-        a, b = self.values[i], self.values[j]
-        return a + (b - a) * u[:, None]
+        eased = (kind == BEZIER) & inside
+        return i, j, u, eased
+
+
+def sample_channels(channels, times: np.ndarray) -> list:
+    """Values of several channels at ``times`` (F,), one (F, D) array each.
+
+    The Bézier easings of every channel are solved together, in one
+    bisection: its cost is per call, not per value.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    parts = [ch._intervals(times) for ch in channels]
+    xs = [u[eased] for (_, _, u, eased) in parts]
+    params = [ch.bezier[i[eased]] for ch, (i, _, _, eased) in zip(channels, parts, strict=True)]
+    if any(len(x) for x in xs):
+        solved = cubic_bezier_ease(np.concatenate(xs), np.concatenate(params))
+        offsets = np.cumsum([0] + [len(x) for x in xs])
+        for n, (_, _, u, eased) in enumerate(parts):
+            u[eased] = solved[offsets[n] : offsets[n + 1]]
+    out = []
+    for ch, (i, j, u, _) in zip(channels, parts, strict=True):
+        a, b = ch.values[i], ch.values[j]
+        out.append(a + (b - a) * u[:, None])
+    return out
 
 
 def cubic_bezier_ease(x: np.ndarray, params: np.ndarray) -> np.ndarray:

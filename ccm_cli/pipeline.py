@@ -17,7 +17,7 @@ import numpy as np
 
 from ccm_cli import formats, splines, tol
 from ccm_cli.errors import InputError, UsageError
-from ccm_cli.keyframes import Channel
+from ccm_cli.keyframes import Channel, sample_channels
 from ccm_cli.methods import REGISTRY, SETTING_TYPES, Chunk, Method
 from ccm_cli.methods.lbs import Skinning
 from ccm_cli.model import RigData
@@ -161,8 +161,8 @@ class Animator:
         """Poses at frame indices (F,)."""
         times = np.asarray(frames, dtype=np.float64) / self.fps
         poses = Poses.rest(len(times), self.bones)
-        for b, name, channel in self.channels:
-            values = channel.sample(times)
+        sampled = sample_channels([channel for _, _, channel in self.channels], times)
+        for (b, name, _), values in zip(self.channels, sampled, strict=True):
             if name == "rotation":
                 poses.rotation[:, b] = values[:, 0]
             else:
