@@ -758,3 +758,31 @@ def test_tscn_without_skeleton_is_refused(tmp_path):
     p.write_text('[gd_scene format=3]\n\n[node name="Root" type="Node2D"]\n')
     with pytest.raises(InputError, match=r"empty\.tscn: no Skeleton2D"):
         import_file(p)
+
+
+@pytest.mark.parametrize(
+    "source, animation",
+    [
+        ("gltf-simpleskin/SimpleSkin.gltf", "SimpleSkin.animation0.anim.json"),
+        ("godot-gbot/player.tscn", "player.walk.anim.json"),
+    ],
+)
+def test_compare_runs_on_the_real_imports(tmp_path, source, animation):
+    path = REALDATA / source
+    if not path.exists():
+        pytest.skip(f"real sample not present ({path})")
+    imported = tmp_path / "imported"
+    runner = CliRunner()
+    result = runner.invoke(cli, ["import", str(path), "-o", str(imported)])
+    assert result.exit_code == 0, result.output
+    (rig,) = imported.glob("*.rig.json")
+    out = tmp_path / "cmp"
+    args = ["compare", str(rig), str(imported / animation), "-o", str(out)]
+    args += ["--methods", "lbs,psd,ccm,dqs", "--format", "csv", "--size", "64", "--frames", ":12"]
+    result = runner.invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + 12 * 4
+    for method in ("lbs", "psd", "ccm", "dqs"):
+        assert len(list((out / method).glob("frame_*.csv"))) == 12
+    assert len(list((out / "compare").glob("frame_*.png"))) == 12
