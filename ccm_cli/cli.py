@@ -16,7 +16,7 @@ from ccm_cli import __version__, formats, pipeline, runner
 from ccm_cli.commands import check as check_cmd
 from ccm_cli.commands import compare as compare_cmd
 from ccm_cli.commands import imports as import_cmd
-from ccm_cli.commands.options import check_size, run_options, start_manifest
+from ccm_cli.commands.options import check_size, run_options, start_manifest, warn
 from ccm_cli.errors import CcmError
 
 
@@ -25,10 +25,6 @@ from ccm_cli.errors import CcmError
 def cli():
     """Deform and check 2D character rigs: LBS, PSD, DQS and the control
     cluster method (CCM), frame by frame."""
-
-
-def _warn(message: str) -> None:
-    click.echo(f"ccm: warning: {message}", err=True)
 
 
 @cli.command()
@@ -52,7 +48,7 @@ def deform(rig, anim, spec, out, fmt, frames, size, jobs, resume):
     specs = pipeline.parse_specs([spec])
     formats_ = runner.parse_formats(fmt)
     size = check_size(size)
-    job = runner.Job(rig, anim, specs, warn=_warn)
+    job = runner.Job(rig, anim, specs, warn=warn)
     frame_range = runner.parse_frames(frames, job.count)
     out = Path(out)
     runner.check_outputs_apart(out, [s.label for s in specs], [rig, anim])
@@ -65,7 +61,7 @@ def deform(rig, anim, spec, out, fmt, frames, size, jobs, resume):
         frames=frame_range,
         options={"formats": list(formats_), "size": size},
         resume=resume,
-        warn=_warn,
+        warn=warn,
     )
     files = runner.write_frames(
         job, out, views, formats_, frame_range, size=size, show=show, jobs=jobs, resume=resuming

@@ -17,7 +17,7 @@ import click
 import numpy as np
 
 from ccm_cli import metrics, panels, pipeline, runner
-from ccm_cli.commands.options import check_size, run_options, start_manifest
+from ccm_cli.commands.options import check_size, run_options, start_manifest, warn
 from ccm_cli.errors import UsageError
 from ccm_cli.output import atomic_write, frame_name, frame_width
 from ccm_cli.render import encode_png
@@ -203,7 +203,7 @@ def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, g
     specs = _specs(methods)
     formats_ = runner.parse_formats(fmt)
     size = check_size(size)
-    job = runner.Job(rig, anim, specs, warn=_warn)
+    job = runner.Job(rig, anim, specs, warn=warn)
     frame_range = runner.parse_frames(frames, job.count)
     out = Path(out)
     runner.check_outputs_apart(out, [s.label for s in specs] + ["compare"], [rig, anim])
@@ -216,7 +216,7 @@ def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, g
         frames=frame_range,
         options={"formats": list(formats_), "size": size, "overlay": overlay, "gif": gif},
         resume=resume,
-        warn=_warn,
+        warn=warn,
     )
     outputs = CompareOutputs(job, out, views, size=size, overlay=overlay, gif=gif, resume=resuming)
     try:
@@ -243,7 +243,3 @@ def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, g
         f"ccm: compared {len(specs)} methods over frames {start} to {stop - 1}; wrote {out}",
         err=True,
     )
-
-
-def _warn(message: str) -> None:
-    click.echo(f"ccm: warning: {message}", err=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import click
 
+from ccm_cli.commands.options import warn
 from ccm_cli.importers import import_file, write_result
 
 
@@ -33,6 +34,6 @@ def command(source, out_dir, animation, fps):
     reported as warnings on stderr."""
     result = import_file(source, animation=animation, fps=fps)
     for line in result.warnings:
-        click.echo(f"ccm: warning: {line}", err=True)
+        warn(line)
     for path in write_result(result, out_dir, source=source):
         click.echo(str(path))

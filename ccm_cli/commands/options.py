@@ -11,6 +11,11 @@ from ccm_cli.errors import UsageError
 from ccm_cli.manifest import Manifest
 
 
+def warn(message: str) -> None:
+    """One warning line on stderr."""
+    click.echo(f"ccm: warning: {message}", err=True)
+
+
 def check_size(size: int) -> int:
     if not 16 <= size <= 8192:
         raise UsageError(f"--size {size}: expected a PNG size from 16 to 8192 pixels")
