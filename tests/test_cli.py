@@ -5,7 +5,10 @@ from __future__ import annotations
 import copy
 import json
 import re
+import subprocess
+import sys
 
+import click
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -40,7 +43,12 @@ def read_csv(path):
 
 
 def test_every_command_has_help():
-    for name, command in cli.commands.items():
+    ctx = click.Context(cli)
+    assert cli.list_commands(ctx) == [
+        "check", "compare", "deform", "import", "schema", "validate"
+    ]  # fmt: skip
+    for name in cli.list_commands(ctx):
+        command = cli.get_command(ctx, name)
         result = CliRunner().invoke(cli, [name, "--help"])
         assert result.exit_code == 0, name
         assert command.help and len(command.help) > 20, name
@@ -325,3 +333,19 @@ def test_demo_sample_runs(tmp_path):
     status, _, err = run(["deform", str(rig), str(anim), "-o", str(out), "--format", "csv"])
     assert status == 0, err
     assert len(list((out / "ccm").glob("frame_*.csv"))) == 85
+
+
+def test_checking_commands_do_not_load_the_renderer(strip_files):
+    # `ccm validate` and `ccm check` run often in CI: they import what they use.
+    rig, anim = strip_files
+    code = (
+        "import sys\n"
+        "from ccm_cli.cli import main\n"
+        "try:\n"
+        f"    main(['validate', {str(rig)!r}, {str(anim)!r}])\n"
+        "except SystemExit as exc:\n"
+        "    assert exc.code == 0, exc.code\n"
+        "print(sorted(m for m in ('matplotlib', 'shapely') if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip().splitlines()[-1] == "[]"
