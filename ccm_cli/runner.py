@@ -12,6 +12,7 @@ keeps memory bounded where holding all frames would not.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -133,7 +134,9 @@ def check_outputs_apart(out: Path, folders, inputs) -> None:
             rel = Path(path).resolve().relative_to(out)
         except ValueError:
             continue
-        top = len(rel.parts) == 1 and rel.name in TOP_LEVEL_OUTPUTS
+        top = len(rel.parts) == 1 and (
+            rel.name in TOP_LEVEL_OUTPUTS or re.fullmatch(r"manifest_\d+-\d+\.json", rel.name)
+        )
         framed = (
             len(rel.parts) == 2
             and rel.parts[0] in folders

@@ -349,3 +349,12 @@ def test_checking_commands_do_not_load_the_renderer(strip_files):
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_a_shard_manifest_is_an_output_too(tmp_path):
+    rig = write_json(tmp_path / "manifest_00000-00005.json", strip_rig())
+    anim = write_json(tmp_path / "anim.json", anim_for(BEND_ANIM))
+    before = rig.read_bytes()
+    status, _, err = run(["deform", str(rig), str(anim), "-o", str(tmp_path), "--frames", "0:5"])
+    assert status == 2 and "overwrite" in err
+    assert rig.read_bytes() == before

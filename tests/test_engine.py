@@ -384,3 +384,18 @@ def test_chunked_evaluation_is_bitwise_stable():
     assert full.shape == (601, 18, 2)
     part = evaluate_positions(rig, anim, "ccm", np.arange(300, 420))
     assert np.array_equal(part, full[300:420])
+
+
+@pytest.mark.parametrize(
+    "spec, settings",
+    [("ccm", {}), ("ccm:parameterization=centripetal", {"parameterization": "centripetal"})],
+)
+def test_coincident_fixed_vertices_match_reference(spec, settings):
+    # Two coincident rigid vertices give a zero knot spacing, replaced by the
+    # mean of the others (SPEC §3).
+    rig = strip_rig(11, seed=5)
+    outline = rig["parts"][0]["outline"]
+    outline[1] = list(outline[0])
+    for pose in ({}, {"lower": {"rotation": 60}}):
+        ours = at_pose(rig, pose, spec)
+        assert np.abs(ours - reference.ccm(rig, pose, settings)).max() < 1e-9 * reference.diag(rig)

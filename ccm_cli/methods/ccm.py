@@ -234,7 +234,8 @@ class CCM(Method):
         spacing = chords if self.alpha == 1.0 else chords**self.alpha
         spacing = np.where(chords > 0, spacing, 0.0)
         if not np.all(spacing > 0):
-            every = _knot_spacings(fixed_points(), self.alpha)  # (m, F)
+            # splines.knot_spacings works frame-major: (F, m, 2) -> (F, m).
+            every = splines.knot_spacings(fixed_points().transpose(2, 0, 1), self.alpha).T
             spacing = every[outline.near[:, :3]]
         q = 1.0 - self.tension
         tangent_a = q * (near[:, 2] - near[:, 0]) / (spacing[:, 0] + spacing[:, 1])[:, None]
@@ -349,22 +350,6 @@ def _length(v: np.ndarray, axis: int = 1) -> np.ndarray:
     index = (slice(None),) * (axis % v.ndim)
     x, y = v[index + (0,)], v[index + (1,)]  # views, where np.take would copy
     return np.sqrt(x * x + y * y)
-
-
-def _knot_spacings(points: np.ndarray, alpha: float) -> np.ndarray:
-    """`splines.knot_spacings` for vertex-major points (m, 2, F): spacing
-    ``[i]`` from point i to i+1 (mod m), (m, F); zero spacings replaced by the
-    mean of the non-zero ones of their frame (1 when there is none)."""
-    ahead = np.concatenate([points[1:], points[:1]])
-    chord = _length(ahead - points)
-    spacing = chord if alpha == 1.0 else chord**alpha
-    spacing = np.where(chord > 0, spacing, 0.0)
-    nonzero = spacing > 0
-    if nonzero.all():
-        return spacing
-    count = nonzero.sum(axis=0, keepdims=True)
-    mean = np.where(count > 0, spacing.sum(axis=0, keepdims=True) / np.maximum(count, 1), 1.0)
-    return np.where(nonzero, spacing, mean)
 
 
 def _hermite_basis(u: np.ndarray) -> np.ndarray:
