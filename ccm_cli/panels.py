@@ -2,15 +2,16 @@
 overlaid) in one frame, an animated GIF of those frames, and the metrics
 plotted over time.
 
-Frames are drawn by matplotlib's Agg under its built-in default style (never
-the user's matplotlibrc), into a figure built once whose artists only get new
-data per frame, and encoded without metadata, so equal inputs give equal
-bytes. The side-by-side panels all map the union of the methods' view boxes
-(SPEC §5) with one scale, and draw a frame the way `render.FrameRenderer` does:
-parts filled and stroked, bones, outline vertices by role (cluster squares,
-free hollow circles, rigid dots). The GIF is streamed frame by frame to disk
-(quantized to one palette), so a long animation never sits in
-memory.
+A side-by-side frame (`SideBySide`) is one `render.FrameRenderer` frame per
+method, each drawn into the union of the methods' view boxes (SPEC §5), so the
+panels share one scale, laid next to one another with a thin rule between:
+the same picture ``ccm deform`` draws, at the same cost a panel (~5 ms at
+512 px), and picklable, so compare frames are drawn by the render workers
+like any other frame. The overlay (`Overlay`) and the metrics plot are drawn
+by matplotlib's own Agg draw. Everything is drawn under matplotlib's built-in
+default style (never the user's matplotlibrc) and encoded without metadata,
+so equal inputs give equal bytes. The GIF is streamed frame by frame to disk
+(quantized to one palette), so a long animation never sits in memory.
 """
 
 from __future__ import annotations
@@ -32,9 +33,8 @@ from matplotlib.transforms import offset_copy
 from PIL import GifImagePlugin, Image
 
 from ccm_cli.errors import OutputError
-from ccm_cli.layout import CLUSTER, FREE, RIGID
 from ccm_cli.output import temp_path
-from ccm_cli.render import STYLE, Style, encode_png
+from ccm_cli.render import STYLE, FrameRenderer, Style, encode_png, frame_box, image_size
 
 #: Image size the style's pixel sizes are given for (as `render`).
 REFERENCE_SIZE = 512
@@ -54,6 +54,8 @@ COLOURS = (
 )
 LINESTYLES = ("-", "--", "-.", ":")
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+#: The rule between side-by-side panels.
+RULE = (0xBB, 0xBB, 0xBB)
 #: matplotlib's own defaults, and nothing snapped or simplified away.
 _STYLE = ["default", {"path.simplify": False, "path.snap": False, "text.usetex": False}]
 
@@ -67,22 +69,6 @@ def union_box(views: Sequence[Sequence[float]]) -> tuple[float, float, float, fl
         float(v[:, 2].max()),
         float(v[:, 3].max()),
     )
-
-
-def panel_size(view: Sequence[float], size: int) -> tuple[int, int]:
-    """``(width, height)`` of a panel: the longer side ``size``, the other by aspect."""
-    width, height = view[2] - view[0], view[3] - view[1]
-    short = max(1, int(np.floor(size * min(width, height) / max(width, height) + 0.5)))
-    return (size, short) if width >= height else (short, size)
-
-
-def fit_box(view: Sequence[float], width: int, height: int) -> tuple[float, float, float, float]:
-    """``view`` widened on one axis to the ``width x height`` aspect, centred."""
-    xmin, ymin, xmax, ymax = (float(v) for v in view)
-    scale = min(width / (xmax - xmin), height / (ymax - ymin))
-    cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
-    hx, hy = width / scale / 2.0, height / scale / 2.0
-    return (cx - hx, cy - hy, cx + hx, cy + hy)
 
 
 def _inches(pixels: int) -> float:
@@ -105,62 +91,23 @@ def _ring(points: np.ndarray) -> MplPath:
 
 
 class _Panel:
-    """One method's frame drawn into an axes, artists built once."""
+    """One method's outline drawn into an axes, artists built once (overlays)."""
 
-    def __init__(self, ax, rig, style: Style, *, colour: str | None = None, marks: bool = True):
-        self.rings = [np.arange(p.outline.start, p.outline.stop) for p in rig.parts]
-        kinds = rig.kinds
-        outline = np.zeros(rig.n, dtype=bool)
-        for ring in self.rings:
-            outline[ring] = True
-        self.index = {
-            kind: np.flatnonzero(outline & (kinds == kind)) for kind in (RIGID, FREE, CLUSTER)
-        }
+    def __init__(self, ax, parts, colour: str, style: Style):
+        self.rings = [np.arange(p.outline.start, p.outline.stop) for p in parts]
         empty = [MplPath(np.zeros((1, 2)))] * len(self.rings)
-        self.fill = None
-        if colour is None:
-            fills = [style.fills[i % len(style.fills)] for i in range(len(self.rings))]
-            self.fill = PathCollection(empty, facecolors=fills, edgecolors="none", zorder=1)
-            ax.add_collection(self.fill, autolim=False)
         self.outline = PathCollection(
             empty,
             facecolors="none",
-            edgecolors=colour or style.outline,
+            edgecolors=colour,
             linewidths=_pt(style.outline_width),
             joinstyle="round",
             zorder=2,
         )
         ax.add_collection(self.outline, autolim=False)
-        self.marks = {}
-        if not marks:
-            return
-
-        def mark(kind, marker, diameter, **kwargs):
-            (line,) = ax.plot(
-                [], [], linestyle="none", marker=marker, markersize=_pt(diameter), **kwargs
-            )
-            self.marks[kind] = line
-
-        mark(RIGID, "o", style.rigid_diameter, color=style.rigid, markeredgewidth=0, zorder=5)
-        mark(
-            FREE,
-            "o",
-            style.free_diameter - style.free_width,
-            markerfacecolor=style.background,
-            markeredgecolor=style.free,
-            markeredgewidth=_pt(style.free_width),
-            zorder=6,
-        )
-        mark(CLUSTER, "s", style.cluster_side, color=style.cluster, markeredgewidth=0, zorder=7)
 
     def update(self, vertices: np.ndarray) -> None:
-        paths = [_ring(vertices[ring]) for ring in self.rings]
-        if self.fill is not None:
-            self.fill.set_paths(paths)
-        self.outline.set_paths(paths)
-        for kind, line in self.marks.items():
-            pts = vertices[self.index[kind]]
-            line.set_data(pts[:, 0], pts[:, 1])
+        self.outline.set_paths([_ring(vertices[ring]) for ring in self.rings])
 
 
 class _Bones:
@@ -185,81 +132,46 @@ class _Bones:
         self.heads.set_data(bones[:, 0, 0], bones[:, 0, 1])
 
 
-class CompareRenderer:
-    """Draws compare frames: one panel per method side by side, or (``overlay``)
-    every method's outline on one panel in its own colour, with a legend.
+def compare_renderer(parts, kinds, labels, view, *, size: int = 512, overlay: bool = False):
+    """The renderer of compare frames: `SideBySide`, or `Overlay` with ``overlay``."""
+    kind = Overlay if overlay else SideBySide
+    return kind(parts, kinds, labels, view, size=size)
+
+
+class SideBySide:
+    """Draws compare frames: one panel per method, side by side, a thin rule
+    between them. Each panel is what `render.FrameRenderer` draws for the
+    method (the frames of ``ccm deform``), with the union view box of all
+    methods, so every panel has the same scale and place, and the method's
+    spec and the frame number as its title.
 
     Parameters
     ----------
-    rig : RigData
+    parts : sequence of layout.PartLayout
+    kinds : (n,) int, the vertex roles
     labels : list of str, the method specs, one per method
     view : (xmin, ymin, xmax, ymax), the union of the methods' view boxes
     size : int, the longer side of a panel in pixels
-    overlay : bool
     """
 
-    def __init__(self, rig, labels, view, *, size: int = 512, overlay: bool = False):
+    def __init__(self, parts, kinds, labels, view, *, size: int = 512):
         self.labels = list(labels)
-        self.overlay = overlay
-        pw, ph = panel_size(view, size)
-        box = fit_box(view, pw, ph)
-        columns = 1 if overlay else len(self.labels)
-        self.width, self.height = pw * columns, ph
-        style = STYLE.scaled(size / REFERENCE_SIZE)
-        self._style = style
-        with matplotlib.style.context(_STYLE):
-            fig = Figure(
-                figsize=(_inches(self.width), _inches(ph)), dpi=DPI, facecolor=style.background
-            )
-            self.canvas = FigureCanvasAgg(fig)
-            font = {"family": "DejaVu Sans", "size": _pt(style.font_size), "color": style.text}
-            self.panels, self.texts = [], []
-            bones_axes = []
-            for i in range(columns):
-                ax = fig.add_axes((i / columns, 0.0, 1.0 / columns, 1.0))
-                ax.set_axis_off()
-                ax.set_xlim(box[0], box[2])
-                ax.set_ylim(box[1], box[3])
-                bones_axes.append(ax)
-                at = offset_copy(
-                    ax.transAxes,
-                    fig=fig,
-                    x=_pt(style.text_pad),
-                    y=-_pt(style.text_pad),
-                    units="points",
-                )
-                label = "frame" if overlay else self.labels[i]
-                self.texts.append(
-                    ax.text(0, 1, label, transform=at, ha="left", va="top", zorder=10, **font)
-                )
-                if i:  # a thin rule between panels
-                    ax.axvline(
-                        box[0], color="#bbbbbb", linewidth=_pt(max(1.0, size / 512)), clip_on=False
-                    )
-            if overlay:
-                ax = bones_axes[0]
-                self.panels = [
-                    _Panel(ax, rig, style, colour=COLOURS[k % len(COLOURS)], marks=False)
-                    for k in range(len(self.labels))
-                ]
-                handles = [
-                    Line2D([], [], color=COLOURS[k % len(COLOURS)], linewidth=2 * _pt(1.5))
-                    for k in range(len(self.labels))
-                ]
-                ax.legend(
-                    handles,
-                    self.labels,
-                    loc="upper right",
-                    prop={"family": "DejaVu Sans", "size": _pt(style.font_size)},
-                    frameon=True,
-                )
-            else:
-                self.panels = [_Panel(ax, rig, style) for ax in bones_axes]
-            self.bones = [_Bones(ax, style) for ax in bones_axes]
-            self.figure = fig
+        self.panels = [
+            FrameRenderer(parts, kinds, view, size=size, title=label) for label in self.labels
+        ]
+        first = self.panels[0]
+        self.panel_width = first.width
+        self.width, self.height = first.width * len(self.panels), first.height
+        self.rule = max(1, round(size / REFERENCE_SIZE))
+        self._rgba: np.ndarray | None = None
+
+    def prepare(self) -> None:
+        """Build every panel's figure (`render.FrameRenderer.prepare`)."""
+        for panel in self.panels:
+            panel.prepare()
 
     def rgb(self, positions: Sequence[np.ndarray], bones: np.ndarray, frame: int) -> np.ndarray:
-        """The frame as an ``(H, W, 3)`` uint8 image.
+        """The frame as an ``(H, W, 3)`` uint8 image, overwritten by the next frame.
 
         Parameters
         ----------
@@ -267,22 +179,95 @@ class CompareRenderer:
         bones : (B, 2, 2) float, head and tail per bone
         frame : int, the animation frame (shown in the picture)
         """
-        with matplotlib.style.context(_STYLE):
-            for panel, pos in zip(self.panels, positions, strict=True):
-                panel.update(pos)
-            for b in self.bones:
-                b.update(bones)
-            for i, text in enumerate(self.texts):
-                if self.overlay:
-                    text.set_text(f"frame {frame}")
-                else:
-                    text.set_text(f"{self.labels[i]}, frame {frame}")
-            self.canvas.draw()
-            return np.array(np.asarray(self.canvas.buffer_rgba())[..., :3])
+        if self._rgba is None:
+            self._rgba = np.empty((self.height, self.width, 4), dtype=np.uint8)
+        # Copied as one 32-bit word a pixel: 3-byte pixels copy several times slower.
+        words = self._rgba.view(np.uint32)
+        w = self.panel_width
+        for i, (panel, pos) in enumerate(zip(self.panels, positions, strict=True)):
+            words[:, i * w : (i + 1) * w] = panel.rgba(pos, bones, frame=frame).view(np.uint32)
+            if i:
+                self._rgba[:, i * w : i * w + self.rule, :3] = RULE
+        return self._rgba[..., :3]
 
     def png(self, positions, bones, frame: int) -> bytes:
         """The frame as PNG bytes (8-bit RGB, no metadata)."""
         return encode_png(self.rgb(positions, bones, frame))
+
+
+class Overlay:
+    """Draws compare frames with every method's outline on one panel, in its
+    own colour, over the bones, with a legend. Same parameters as `SideBySide`.
+
+    Drawn through matplotlib's own `FigureCanvasAgg.draw` (a legend is not
+    worth a fast path); the figure is built on the first frame.
+    """
+
+    def __init__(self, parts, kinds, labels, view, *, size: int = 512):
+        self._args = (tuple(parts), np.asarray(kinds), list(labels), tuple(view))
+        self._size = int(size)
+        self.labels = list(labels)
+        self.parts = tuple(parts)
+        self.width, self.height = image_size(view, size)
+        self.box = frame_box(view, self.width, self.height)
+        self.style = STYLE.scaled(size / REFERENCE_SIZE)
+        self.canvas = None
+
+    def __reduce__(self):
+        return (_overlay, (self._args, self._size))
+
+    def prepare(self) -> None:
+        if self.canvas is None:
+            self._build()
+
+    def _build(self) -> None:
+        style, box = self.style, self.box
+        with matplotlib.style.context(_STYLE):
+            fig = Figure(
+                figsize=(_inches(self.width), _inches(self.height)),
+                dpi=DPI,
+                facecolor=style.background,
+            )
+            self.canvas = FigureCanvasAgg(fig)
+            ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+            ax.set_axis_off()
+            ax.set_xlim(box[0], box[2])
+            ax.set_ylim(box[1], box[3])
+            at = offset_copy(
+                ax.transAxes, fig=fig, x=_pt(style.text_pad), y=-_pt(style.text_pad), units="points"
+            )
+            font = {"family": "DejaVu Sans", "size": _pt(style.font_size), "color": style.text}
+            self.text = ax.text(0, 1, "frame", transform=at, ha="left", va="top", zorder=10, **font)
+            colours = [COLOURS[k % len(COLOURS)] for k in range(len(self.labels))]
+            self.panels = [_Panel(ax, self.parts, c, style) for c in colours]
+            handles = [Line2D([], [], color=c, linewidth=2 * _pt(1.5)) for c in colours]
+            ax.legend(
+                handles,
+                self.labels,
+                loc="upper right",
+                prop={"family": "DejaVu Sans", "size": _pt(style.font_size)},
+                frameon=True,
+            )
+            self.bones = _Bones(ax, style)
+
+    def rgb(self, positions: Sequence[np.ndarray], bones: np.ndarray, frame: int) -> np.ndarray:
+        """The frame as an ``(H, W, 3)`` uint8 image, overwritten by the next frame."""
+        self.prepare()
+        with matplotlib.style.context(_STYLE):
+            for panel, pos in zip(self.panels, positions, strict=True):
+                panel.update(pos)
+            self.bones.update(bones)
+            self.text.set_text(f"frame {frame}")
+            self.canvas.draw()
+            return np.asarray(self.canvas.buffer_rgba())[..., :3]
+
+    def png(self, positions, bones, frame: int) -> bytes:
+        """The frame as PNG bytes (8-bit RGB, no metadata)."""
+        return encode_png(self.rgb(positions, bones, frame))
+
+
+def _overlay(args, size) -> Overlay:
+    return Overlay(*args, size=size)
 
 
 class GifWriter:

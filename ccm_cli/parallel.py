@@ -7,9 +7,11 @@ of the small rigs one draws takes a few per cent of the drawing, so a parent
 that only fed the workers would leave its core idle, and a parent that draws
 from the first frame hides the workers' start-up (~1 s: an interpreter, numpy
 and matplotlib each). Each worker holds one `render.FrameRenderer` per
-method, built once in the pool's initializer and reused for every frame. A
-task is a batch of consecutive frames of one method: positions and bone
-segments as compact float64 arrays, never one frame at a time. The parent
+method (and, for ``ccm compare``, the renderer of its side-by-side frames),
+built once in the pool's initializer and reused for every frame. A task is a
+batch of consecutive frames of one method, or of every method at once for the
+compare frames (`PANELS`): positions and bone segments as compact float64
+arrays, never one frame at a time. The parent
 keeps every worker's queue a couple of tasks deep and draws any batch that
 finds the queues full itself, so the load balances without a schedule; the
 last frames submitted are held back and shared out in small tasks at the end,
@@ -89,15 +91,15 @@ def task_frames(seconds: float, per_frame: float) -> int:
     return max(1, min(MAX_TASK_FRAMES, round(seconds / per_frame)))
 
 
-def worth_a_pool(files: int, formats, n_vertices: int, size: int = 512) -> bool:
-    """Whether ``files`` frames (times methods) in ``formats`` repay a pool."""
+def worth_a_pool(files: int, seconds: float) -> bool:
+    """Whether ``files`` frame files that take about ``seconds`` in-process
+    (`FrameWriter.seconds` times frames) repay a pool."""
     if files < MIN_POOL_FRAMES:
         return False
-    per_frame = frame_seconds(formats, n_vertices, size)
     least = MIN_POOL_SECONDS
     if start_method() == "fork":
         least = min(least, MIN_FORK_POOL_SECONDS)
-    return files * per_frame >= least
+    return seconds >= least
 
 
 #: Tasks queued per worker: one to draw and one waiting, so a worker never
@@ -135,8 +137,13 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: The ``method`` of `FrameWriter.write` that stands for the compare frames.
+PANELS = -1
+
+
 class FrameWriter:
-    """Writes the frame files of one or more methods: one renderer per method.
+    """Writes the frame files of one or more methods: one renderer per method,
+    and optionally the compare frames that show every method at once.
 
     Parameters
     ----------
@@ -145,20 +152,39 @@ class FrameWriter:
     parts : list of layout.PartLayout, for the CSV rows
     formats : tuple of str, a subset of `FRAME_FORMATS`
     width : int, digits of frame numbers
+    panels : panels.SideBySide or panels.Overlay, optional
+        Draws the compare frames (PNG) into ``panel_folder``: `write` with
+        method `PANELS`.
     """
 
-    def __init__(self, renderers, folders, parts, formats, width: int):
+    def __init__(
+        self, renderers, folders, parts, formats, width: int, panels=None, panel_folder=None
+    ):
         self.renderers = renderers
         self.folders = [Path(f) for f in folders]
         self.formats = tuple(f for f in FRAME_FORMATS if f in formats)
         self.csv = CsvWriter(parts) if "csv" in self.formats else None
         self.n_vertices = sum(part.n for part in parts)
         self.width = width
+        self.panels = panels
+        self.panel_folder = None if panel_folder is None else Path(panel_folder)
 
-    def frame_seconds(self) -> float:
-        """Rough seconds to write one frame of one method (`frame_seconds`)."""
+    def files_per_frame(self) -> int:
+        """Calls of `write` per animation frame: one per method, and the compare frame."""
+        return len(self.folders) + (self.panels is not None)
+
+    def frame_seconds(self, method: int = 0) -> float:
+        """Rough seconds to write one frame of ``method`` (`frame_seconds`);
+        a compare frame costs a PNG frame per method."""
+        if method == PANELS:
+            return len(self.panels.labels) * frame_seconds(("png",), 0, self.panels.height)
         size = self.renderers[0].size if self.renderers and self.renderers[0] else 512
         return frame_seconds(self.formats, self.n_vertices, size)
+
+    def seconds(self) -> float:
+        """Rough seconds to write everything of one animation frame."""
+        total = len(self.folders) * self.frame_seconds() if self.formats else 0.0
+        return total + (self.frame_seconds(PANELS) if self.panels is not None else 0.0)
 
     def prepare(self) -> None:
         """Get the renderers ready to draw PNG frames (`render.FrameRenderer.prepare`)."""
@@ -166,10 +192,19 @@ class FrameWriter:
             for renderer in self.renderers:
                 if renderer is not None:
                     renderer.prepare()
+        if self.panels is not None:
+            self.panels.prepare()
 
     def write(self, method: int, frames, positions: np.ndarray, segments: np.ndarray) -> int:
         """Write frames ``frames`` (k,) of method ``method`` from positions
-        (k, n, 2) and bone segments (k, B, 2, 2); return k."""
+        (k, n, 2) and bone segments (k, B, 2, 2); return k. The compare frames
+        (method `PANELS`) take positions (k, methods, n, 2)."""
+        if method == PANELS:
+            for frame, pos, seg in zip(frames, positions, segments, strict=True):
+                frame = int(frame)
+                data = self.panels.png(pos, seg, frame)
+                atomic_write(self.panel_folder / frame_name(frame, self.width, "png"), data)
+            return len(frames)
         renderer, folder = self.renderers[method], self.folders[method]
         for frame, pos, seg in zip(frames, positions, segments, strict=True):
             frame = int(frame)
@@ -226,7 +261,7 @@ class RenderPool:
         self.jobs = jobs
         self.workers = max(1, jobs - 1)
         self.done = done
-        per_frame = writer.frame_seconds()
+        per_frame = writer.frame_seconds(0 if writer.formats else PANELS)
         self.task_frames = task_frames(TASK_SECONDS, per_frame)
         self.tail_frames = task_frames(TAIL_TASK_SECONDS, per_frame)
         self.pending: deque = deque()
@@ -275,18 +310,20 @@ class RenderPool:
             self.held.append((method, frames, positions, segments))
             self.held_frames += len(frames)
         while self.held_frames - self.task_frames >= self.hold:
-            self._hand_out(*self._take(self.task_frames))
+            self._hand_out(*self._take(TASK_SECONDS))
 
     def drain(self) -> None:
         """Write the held frames in small tasks, and wait for all."""
         while self.held_frames:
-            self._hand_out(*self._take(self.tail_frames))
+            self._hand_out(*self._take(TAIL_TASK_SECONDS))
         while self.pending:
             self._collect(self.pending.popleft())
 
-    def _take(self, count: int):
-        """Up to ``count`` of the held frames, all of one submitted batch."""
+    def _take(self, seconds: float):
+        """The held frames of about ``seconds`` of drawing (at least one), all
+        of one submitted batch."""
         method, frames, positions, segments = self.held[0]
+        count = task_frames(seconds, self.writer.frame_seconds(method))
         if len(frames) <= count:
             self.held.popleft()
         else:

@@ -867,6 +867,14 @@ class FrameRenderer:
         bones : (B, 2, 2) float
             Head and tail per bone.
         """
+        return encode_png(self.rgba(vertices, bones, frame=frame)[..., :3])
+
+    def rgba(
+        self, vertices: np.ndarray, bones: np.ndarray, *, frame: int | None = None
+    ) -> np.ndarray:
+        """The frame as an ``(height, width, 4)`` uint8 image, opaque: the
+        renderer's canvas itself, overwritten by the next frame (copy it to
+        keep it)."""
         vertices, bones = self._checked(vertices, bones)
         with _default_rc():
             if self._canvas is None:
@@ -884,7 +892,7 @@ class FrameRenderer:
             text = _title_text(self.title, frame)
             if text is not None:
                 self._title.draw(self._renderer, text)
-        return encode_png(self._rgba[..., :3])
+        return self._rgba
 
     def _build_figure(self) -> None:
         st = self.style

@@ -37,6 +37,8 @@ FORMATS = ("svg", "png", "csv", "npy")
 DRAWN = ("svg", "png")
 #: Formats written frame by frame (in pass two).
 FRAMED = ("svg", "png", "csv")
+#: The folder of the compare frames (``write_frames(panels=...)``).
+PANEL_FOLDER = "compare"
 
 
 def parse_formats(text: str) -> tuple:
@@ -265,6 +267,7 @@ def write_frames(
     resume: bool = False,
     npys=(),
     begin=None,
+    panels=None,
 ) -> list[Path]:
     """Pass two: write the frames ``A <= n < B`` of every method into
     ``out/<label>/``. ``extra(chunk, keep, positions)`` is called per chunk for
@@ -274,12 +277,15 @@ def write_frames(
     all exist already (every method, every format: writes are atomic, so a
     file that exists is whole) are not drawn again. ``npys`` are the npy
     writers `check_frames` filled (npy is written in pass one), renamed into
-    place here. Returns every file of the method folders that the run wrote or
-    kept."""
+    place here. ``panels`` (`panels.SideBySide` or `panels.Overlay`) draws
+    the compare frames ``out/compare/frame_NNNNN.png`` alongside, in the same
+    workers. Returns every file of the method folders (and of ``compare/``)
+    that the run wrote or kept."""
     start, stop = frames
     width = frame_width(job.count)
     framed = [f for f in formats if f in FRAMED]
     folders = [out / spec.label for spec in job.specs]
+    panel_folder = out / PANEL_FOLDER if panels is not None else None
     if "npy" in formats and not npys:
         raise ValueError("npy is written by check_frames: pass its writers as npys")
     outputs = [
@@ -288,65 +294,74 @@ def write_frames(
         for f in range(start, stop)
         for ext in framed
     ]
+    if panel_folder is not None:
+        outputs += [panel_folder / frame_name(f, width, "png") for f in range(start, stop)]
+    drawn = folders + ([panel_folder] if panel_folder is not None else [])
     try:
-        for folder in folders:
+        for folder in drawn:
             _make_folder(folder, [])
         if resume:
             # Temporary files of the interrupted run (killed before it could
             # clean up); this run's own npy temporaries are kept.
             own = {npy.tmp for npy in npys}
-            for folder in folders + [out]:
+            for folder in drawn + [out]:
                 for path in folder.glob(f"{TEMP_PREFIX}*"):
                     if path not in own:
                         path.unlink(missing_ok=True)
         outputs += [npy.path for npy in npys]
         if begin is not None:
             begin()
-        if framed or extra is not None:
-            _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume)
+        if framed or extra is not None or panels is not None:
+            _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume, panels)
         for npy in npys:
             npy.close()
     except BaseException:
         for npy in npys:
             npy.abort()
-        if framed:
+        if framed or panels is not None:
             from ccm_cli import parallel
 
-            parallel.remove_temporaries(folders, [os.getpid()])
+            parallel.remove_temporaries(drawn, [os.getpid()])
         raise
     return outputs
 
 
-def _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume):
+def _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume, panels=None):
     """Evaluate the frames again and draw them, in-process or in a pool."""
     start, stop = frames
     width = frame_width(job.count)
-    if framed:
+    drawing = bool(framed) or panels is not None
+    pooled, write = False, None
+    if drawing:
         from ccm_cli import parallel
 
         jobs = parallel.default_jobs() if jobs is None else max(1, int(jobs))
         renderers = (
-            parallel.renderers_for(job, views, size) if views is not None else [None] * len(folders)
+            parallel.renderers_for(job, views, size)
+            if views is not None and framed
+            else [None] * len(folders)
         )
-        writer = parallel.FrameWriter(renderers, folders, job.rig.parts, framed, width)
-        files = (stop - start) * len(folders)
-        pooled = jobs > 1 and parallel.worth_a_pool(files, framed, job.rig.n, size)
+        panel_folder = None if panels is None else folders[0].parent / PANEL_FOLDER
+        writer = parallel.FrameWriter(
+            renderers, folders, job.rig.parts, framed, width, panels, panel_folder
+        )
+        per_frame = writer.files_per_frame()
+        count = stop - start
+        pooled = jobs > 1 and parallel.worth_a_pool(count * per_frame, count * writer.seconds())
         write = writer.write
     else:
-        pooled, write = False, None
-    per_frame = max(1, len(folders)) if framed else 1
+        per_frame = 1
+    checked = [(folder, ext) for folder in folders for ext in framed]
+    if panels is not None:
+        checked.append((folders[0].parent / PANEL_FOLDER, "png"))
 
     def written(frame: int) -> bool:
-        return all(
-            (folder / frame_name(frame, width, ext)).exists()
-            for folder in folders
-            for ext in framed
-        )
+        return all((folder / frame_name(frame, width, ext)).exists() for folder, ext in checked)
 
-    skip = written if resume and framed else None
+    skip = written if resume and drawing else None
     with progress(stop - start, "writing", show) as bar:
         if pooled:
-            # Frames count as written when a worker has written them, for every method.
+            # Frames count as written when a worker has written every file of them.
             counted = {"files": 0, "shown": 0}
 
             def done(k: int) -> None:
@@ -366,15 +381,17 @@ def _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume):
                     None,
                     skip,
                     lambda k: done(k * per_frame),
+                    panels is not None,
                 )
         else:
-            _pass_two(job, start, stop, framed, write, extra, bar, skip)
+            _pass_two(job, start, stop, framed, write, extra, bar, skip, None, panels is not None)
 
 
-def _pass_two(job, start, stop, framed, write, extra, bar, skip=None, skipped=None):
+def _pass_two(job, start, stop, framed, write, extra, bar, skip=None, skipped=None, panels=False):
     """Evaluate the chunks of ``start <= n < stop`` and hand each method's
-    kept frames to ``write(method, frames, positions, segments)``, leaving out
-    frames for which ``skip(frame)`` is true (``skipped(k)`` counts them)."""
+    kept frames to ``write(method, frames, positions, segments)``, and with
+    ``panels`` every method's at once (`parallel.PANELS`), leaving out frames
+    for which ``skip(frame)`` is true (``skipped(k)`` counts them)."""
     rig = job.rig
     for chunk, keep, positions in job.evaluator.run(start, stop):
         a, b = _span(keep)
@@ -383,10 +400,16 @@ def _pass_two(job, start, stop, framed, write, extra, bar, skip=None, skipped=No
             draw = np.array([i for i in draw if not skip(int(chunk.frames[i]))], dtype=np.int64)
             if skipped is not None and b - a > len(draw):
                 skipped(b - a - len(draw))
-        segments = rig.skeleton.segments(chunk.world[draw]) if framed else None
+        drawing = bool(framed) or panels
+        segments = rig.skeleton.segments(chunk.world[draw]) if drawing else None
         if framed and len(draw):
             for m, pos in enumerate(positions):
                 write(m, chunk.frames[draw], pos[draw], segments)
+        if panels and len(draw):
+            from ccm_cli.parallel import PANELS
+
+            together = np.stack([pos[draw] for pos in positions], axis=1)
+            write(PANELS, chunk.frames[draw], together, segments)
         if extra is not None:
             extra(chunk, keep, positions)
         if bar is not None:

@@ -9,6 +9,7 @@ import csv
 import io
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -286,3 +287,72 @@ def test_chunking_changes_outputs_by_rounding_only(files, tmp_path, monkeypatch)
                     assert math.isclose(float(x), float(y), rel_tol=1e-12, abs_tol=1e-12), rel
                 except ValueError:
                     assert x == y, rel
+
+
+def test_a_one_method_compare_frame_is_the_deform_frame(files, tmp_path):
+    # Every panel is the method's own frame drawn into the union of the views:
+    # with one method that union is the method's view, so the pictures agree.
+    out = tmp_path / "out"
+    assert _compare(files, out, "--methods", "ccm", "--format", "png").exit_code == 0
+    for frame in range(FRAMES):
+        name = f"frame_{frame:05d}.png"
+        assert (out / "compare" / name).read_bytes() == (out / "ccm" / name).read_bytes()
+
+
+def test_panels_share_one_scale_with_a_rule_between(files, tmp_path):
+    out = tmp_path / "out"
+    assert _compare(files, out, "--methods", "lbs,dqs,ccm", "--format", "csv").exit_code == 0
+    rgb = np.asarray(Image.open(out / "compare" / "frame_00004.png").convert("RGB"))
+    width = rgb.shape[1] // 3
+    assert rgb.shape[1] == 3 * width
+    for i in (1, 2):
+        assert (rgb[:, i * width] == 0xBB).all()  # the rule
+    panels = [rgb[:, i * width + 1 : (i + 1) * width] for i in range(3)]
+    assert not np.array_equal(panels[0], panels[1])  # the elbows differ
+    # At rest every method gives the bind outline: the panels differ in their
+    # titles alone (the top rows), so they map the rig with one scale and place.
+    rest = np.asarray(Image.open(out / "compare" / "frame_00000.png").convert("RGB"))
+    rest = [rest[:, i * width + 1 : (i + 1) * width] for i in range(3)]
+    rows = np.flatnonzero(np.any(rest[0] != rest[1], axis=(1, 2)))
+    assert len(rows) and rows.max() < rgb.shape[0] // 3
+    below = rows.max() + 1
+    assert np.array_equal(rest[0][below:], rest[1][below:])
+    assert np.array_equal(rest[0][below:], rest[2][below:])
+    assert (rest[0][below:] != 255).any()  # the rig is drawn there
+
+
+@pytest.mark.parametrize("overlay", [False, True])
+def test_compare_frames_drawn_by_workers_are_the_in_process_ones(
+    files, tmp_path, monkeypatch, overlay
+):
+    from ccm_cli import parallel
+
+    monkeypatch.setattr(parallel, "MIN_POOL_FRAMES", 0)
+    monkeypatch.setattr(parallel, "MIN_POOL_SECONDS", 0.0)
+    monkeypatch.setattr(parallel, "MIN_FORK_POOL_SECONDS", 0.0)
+    args = ["--methods", "lbs,ccm", "--format", "png", *(["--overlay"] if overlay else [])]
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert _compare(files, one, *args, "--jobs", "1").exit_code == 0
+    assert _compare(files, two, *args, "--jobs", "2").exit_code == 0
+    names = sorted(p.relative_to(one).as_posix() for p in one.rglob("*") if p.is_file())
+    assert names == sorted(p.relative_to(two).as_posix() for p in two.rglob("*") if p.is_file())
+    assert sum(n.startswith("compare/") for n in names) == FRAMES
+    for name in names:
+        assert (one / name).read_bytes() == (two / name).read_bytes(), name
+
+
+def test_resume_draws_the_missing_compare_frames_only(files, tmp_path):
+    out = tmp_path / "out"
+    args = ("--methods", "lbs,ccm", "--format", "csv")
+    assert _compare(files, out, *args).exit_code == 0
+    full = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    (out / "compare" / "frame_00003.png").unlink()
+    (out / "lbs" / "frame_00005.csv").unlink()
+    manifest = json.loads((out / "manifest.json").read_text())
+    (out / "manifest.json").write_text(json.dumps({**manifest, "complete": False, "files": {}}))
+    kept = out / "compare" / "frame_00001.png"
+    stamp = kept.stat().st_mtime_ns - 10**9
+    os.utime(kept, ns=(stamp, stamp))
+    assert _compare(files, out, *args, "--resume").exit_code == 0
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == full
+    assert kept.stat().st_mtime_ns == stamp  # not drawn again

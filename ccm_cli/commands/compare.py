@@ -2,10 +2,12 @@
 animation, side by side, with quality metrics (SPEC §5, §7).
 
 Each spec's folder is exactly what `ccm deform` writes for it (the same
-`runner.Job` two-pass run); the chunk hook of `runner.write_frames` adds, per
-chunk and without holding frames, the side-by-side frame ``OUT/compare/``, the
-metrics and, with ``--gif``, a frame of ``OUT/compare.gif``. At the end come
-``OUT/metrics.csv``, ``OUT/metrics.png`` and a summary on stdout.
+`runner.Job` two-pass run). The side-by-side frames ``OUT/compare/`` are drawn
+by `runner.write_frames` beside the methods' own, in the same render workers;
+its chunk hook adds, per chunk and without holding frames, the metrics. With
+``--gif`` the hook draws the compare frames itself, in order, each also a frame
+of ``OUT/compare.gif``. At the end come ``OUT/metrics.csv``,
+``OUT/metrics.png`` and a summary on stdout.
 """
 
 from __future__ import annotations
@@ -42,12 +44,9 @@ class CompareOutputs:
     overlay, gif : bool
     """
 
-    def __init__(
-        self, job, out: Path, views, *, size: int, overlay: bool, gif: bool, resume: bool = False
-    ):
+    def __init__(self, job, out: Path, views, *, size: int, overlay: bool, gif: bool):
         self.job = job
         self.out = out
-        self.resume = resume
         #: every file written (or kept, resuming), for the manifest
         self.files: list[Path] = []
         self.folder = out / "compare"
@@ -59,8 +58,13 @@ class CompareOutputs:
             ) from exc
         self.labels = [spec.text for spec in job.specs]
         self.width = frame_width(job.count)
-        self.renderer = panels.CompareRenderer(
-            job.rig, self.labels, panels.union_box(views), size=size, overlay=overlay
+        self.renderer = panels.compare_renderer(
+            job.rig.parts,
+            job.rig.kinds,
+            self.labels,
+            panels.union_box(views),
+            size=size,
+            overlay=overlay,
         )
         self.metrics = metrics.Metrics(job.rig)
         self.frames: list[np.ndarray] = []
@@ -74,8 +78,15 @@ class CompareOutputs:
                 job.evaluator.animator.fps,
             )
 
+    @property
+    def panels(self):
+        """The renderer `runner.write_frames` draws the compare frames with,
+        or None when they are drawn here (for the GIF, in order)."""
+        return self.renderer if self.gif is None else None
+
     def chunk(self, chunk, keep, positions) -> None:
-        """The `runner.write_frames` hook: metrics and compare frames of a chunk."""
+        """The `runner.write_frames` hook: metrics of a chunk, and with the GIF
+        its compare frames."""
         idx = np.nonzero(keep)[0]
         if not len(idx):
             return
@@ -83,17 +94,16 @@ class CompareOutputs:
         for i, pos in enumerate(positions):
             self.results[i].append(self.metrics.measure(pos[idx], matches))
         self.frames.append(chunk.frames[idx])
+        if self.gif is None:
+            return
         segments = self.job.rig.skeleton.segments(chunk.world)
         for i in idx:
             frame = int(chunk.frames[i])
             path = self.folder / frame_name(frame, self.width, "png")
             self.files.append(path)
-            if self.resume and self.gif is None and path.exists():
-                continue
             rgb = self.renderer.rgb([pos[i] for pos in positions], segments[i], frame)
             atomic_write(path, encode_png(rgb))
-            if self.gif is not None:
-                self.gif.write(rgb)
+            self.gif.write(rgb)
 
     def abort(self) -> None:
         if self.gif is not None:
@@ -211,7 +221,7 @@ def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, g
         warn=warn,
     )
     views, npys = runner.check_frames(job, out, formats_, frame_range, show=show, views=True)
-    outputs = CompareOutputs(job, out, views, size=size, overlay=overlay, gif=gif, resume=resuming)
+    outputs = CompareOutputs(job, out, views, size=size, overlay=overlay, gif=gif)
     try:
         files = runner.write_frames(
             job,
@@ -226,6 +236,7 @@ def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, g
             resume=resuming,
             npys=npys,
             begin=manifest.begin,
+            panels=outputs.panels,
         )
         summaries = outputs.finish()
         manifest.finish(files + outputs.files, {npy.path: npy.sha256 for npy in npys})
