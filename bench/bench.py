@@ -3,9 +3,12 @@
 
 Prints, per rig size, vertex-frames/s of every method (best of a few passes,
 start-up excluded), the ratio to a per-vertex Python loop and to numpy's copy
-bandwidth bound for writing float64 (x, y), how the cost grows with vertices,
-bones and frames, the peak RSS of a streamed npy run (measured from outside,
-in a child process), and PNG/SVG/CSV frames/s with 1 and N jobs.
+bandwidth bound for writing float64 (x, y), the same on crowd rigs the engine
+was not tuned on (bench/rigs_unseen.py), how the cost grows with vertices,
+bones and frames, the command line's rates timed from outside (strip and crowd
+rigs, a fresh process per run, start-up subtracted), the peak RSS of a
+streamed npy run (in a child process), and PNG/SVG/CSV frames/s with 1 and N
+jobs, in-process and from outside.
 
     .venv/bin/python bench/bench.py [--quick]
 """
@@ -19,10 +22,12 @@ import os
 # As the command line does (ccm_cli/cli.py), before numpy loads OpenBLAS.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -116,11 +121,38 @@ def two_process_ceiling(repeats=3):
 
 
 def write_rig_files(folder, n, bones, frames):
+    """A strip rig, its ``frames``-frame animation and a one-frame one (the
+    start-up run of an outside timing), as JSON files: their paths."""
     rig = folder / f"rig-{n}-{bones}.json"
     anim = folder / f"anim-{bones}-{frames}.json"
+    one = folder / f"anim-{bones}-1.json"
     rig.write_text(json.dumps(strip_rig(n, bones)))
     anim.write_text(json.dumps(strip_anim(bones, frames)))
-    return rig, anim
+    one.write_text(json.dumps(strip_anim(bones, 1)))
+    return rig, anim, one
+
+
+def write_crowd_files(folder, n, bones, frames, seed):
+    """The same for a crowd rig (bench/rigs_unseen.py). Its one-frame
+    animation is the long one's first frame: every channel keeps its first key
+    (at t = 0) and the duration is 0. ``crowd_anim(bones, 1)`` would not load:
+    its translation keys would all fall at t = 0."""
+    rig = folder / f"crowd-rig-{n}-{bones}-{seed}.json"
+    anim = folder / f"crowd-anim-{bones}-{frames}-{seed}.json"
+    one = folder / f"crowd-anim-{bones}-1-{seed}.json"
+    long = crowd_anim(bones, frames, seed=seed)
+    first = {
+        **long,
+        "duration": 0.0,
+        "tracks": {
+            bone: {channel: keys[:1] for channel, keys in track.items()}
+            for bone, track in long["tracks"].items()
+        },
+    }
+    rig.write_text(json.dumps(crowd_rig(n, bones, seed=seed)))
+    anim.write_text(json.dumps(long))
+    one.write_text(json.dumps(first))
+    return rig, anim, one
 
 
 def peak_rss_mb(args):
@@ -149,8 +181,21 @@ def peak_rss_mb(args):
     return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, elapsed
 
 
-def writer_rate(rig_path, anim_path, fmt, jobs, frames):
-    """Frames/s of pass two alone (scan excluded) writing ``fmt``."""
+def best_interleaved(runs, repeats):
+    """Best seconds of each of ``runs`` (callables returning the seconds they
+    took) over ``repeats`` rounds of one run each in turn, not all of one run
+    then all of the next: a slow spell of the shared machine then falls on
+    every run alike, so differences and ratios of the bests keep their sign."""
+    best = [np.inf] * len(runs)
+    for _ in range(repeats):
+        for i, run in enumerate(runs):
+            best[i] = min(best[i], run())
+    return best
+
+
+def writer_seconds(rig_path, anim_path, fmt, jobs, frames):
+    """Seconds of pass two alone (the scan before it untimed) writing ``fmt``
+    with ``jobs`` workers, pool start included."""
     job = runner.Job(
         str(rig_path), str(anim_path), pipeline.parse_specs(["lbs"]), warn=lambda m: None
     )
@@ -158,50 +203,110 @@ def writer_rate(rig_path, anim_path, fmt, jobs, frames):
     with tempfile.TemporaryDirectory() as out:
         t = time.perf_counter()
         runner.write_frames(job, Path(out), views, (fmt,), (0, frames), jobs=jobs)
-        return frames / (time.perf_counter() - t)
-
-
-def cli_seconds(args, repeats):
-    """Best wall-clock seconds of ``ccm args`` over ``repeats`` runs, in a fresh process each."""
-    command = [sys.executable, "-c", CLI, *map(str, args)]
-    best = np.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        best = min(best, time.perf_counter() - t)
-    return best
+        return time.perf_counter() - t
 
 
 CLI = "import sys; from ccm_cli.cli import main; sys.argv = ['ccm'] + sys.argv[1:]; main()"
 
 
-def outside_rates(folder, n, bones, frames, repeats):
-    """Vertex-frames/s of the command line, timed from outside: a run over
-    ``frames`` frames minus the same run over one frame (start-up: Python,
-    imports, loading and checking the rig, building the method). Two runs per
-    method: ``ccm validate --methods`` (every frame evaluated and checked,
-    nothing written) and ``ccm deform --format npy`` (also written and hashed).
-    """
-    rig, anim = write_rig_files(folder, n, bones, frames)
-    _, one = write_rig_files(folder, n, bones, 1)
+def cli_time(args, out=None):
+    """Wall-clock seconds of ``ccm args`` in a fresh process. ``out``, the
+    run's output folder, is deleted first (untimed): every run writes into an
+    empty folder, none overwrites or checks the files of the one before."""
+    if out is not None:
+        shutil.rmtree(out, ignore_errors=True)
+    command = [sys.executable, "-c", CLI, *map(str, args)]
+    t = time.perf_counter()
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t
+
+
+def cli_seconds(commands, repeats, out=None):
+    """Best seconds of each of ``commands`` (``ccm`` argument lists), interleaved."""
+    return best_interleaved([partial(cli_time, args, out) for args in commands], repeats)
+
+
+def per_second(count, seconds):
+    """``count`` / ``seconds``, where ``seconds`` is a long run minus a short
+    one: nan when that is not above zero (the work lost in start-up noise),
+    never a negative rate."""
+    return count / seconds if seconds > 0 else np.nan
+
+
+def outside_cells(vf, long, short):
+    """Start-up seconds, the difference and M vertex-frames/s of a long run of
+    ``vf`` more vertex-frames than its one-frame run."""
+    return [f"{short:.2f}", f"{long - short:.3f}", f"{per_second(vf, long - short) / 1e6:,.1f}"]
+
+
+def outside_rates(folder, files, n, frames, repeats, deform=True):
+    """Vertex-frames/s of the command line on ``files`` (rig, ``frames``-frame
+    animation, one-frame animation; ``n`` vertices), timed from outside: the
+    long run minus the same run over one frame (start-up: Python, imports,
+    loading and checking the rig, building the method), each the best of
+    ``repeats``, the two alternated. Two runs per method: ``ccm validate
+    --methods`` (every frame evaluated and checked, nothing written) and, with
+    ``deform``, ``ccm deform --format npy`` (also written and hashed)."""
+    rig, anim, one = files
+    out = folder / "outside"
+    vf = n * (frames - 1)
     rows = []
     for spec in METHODS:
-        check = [cli_seconds(["validate", rig, a, "--methods", spec], repeats) for a in (anim, one)]
-        out = folder / "outside"
-        write = [
-            cli_seconds(["deform", rig, a, "-o", out, "--method", spec, "--format", "npy"], repeats)
+        long, short = cli_seconds(
+            [["validate", rig, a, "--methods", spec] for a in (anim, one)], repeats
+        )
+        row = [spec, *outside_cells(vf, long, short)]
+        if deform:
+            commands = [
+                ["deform", rig, a, "-o", out, "--method", spec, "--format", "npy"]
+                for a in (anim, one)
+            ]
+            long, short = cli_seconds(commands, repeats, out)
+            row += outside_cells(vf, long, short)
+        else:
+            row += ["-"] * 3
+        rows.append(row)
+    return rows
+
+
+OUTSIDE_HEADER = [
+    "method",
+    "start-up s",
+    "validate s",
+    "M vf/s",
+    "start-up s",
+    "deform npy s",
+    "M vf/s",
+]
+
+
+def outside_writers(folder, files, frames, jobs, repeats):
+    """Frames/s of ``ccm deform --method lbs --format F --jobs J`` per format,
+    J = 1 and ``jobs``, timed from outside: the ``frames``-frame run minus the
+    same command on one frame, each the best of ``repeats``, all four runs of
+    a format alternated. The difference holds what a run pays per frame: the
+    checking pass, drawing, and (N jobs) starting the pool, which a one-frame
+    run never starts."""
+    rig, anim, one = files
+    out = folder / "frames"
+    rows = []
+    for fmt in ("png", "svg", "csv"):
+        commands = [
+            ["deform", rig, a, "-o", out, "--method", "lbs", "--format", fmt, "--jobs", j]
+            for j in (1, jobs)
             for a in (anim, one)
         ]
-        vf = n * (frames - 1)
+        long1, short1, long_n, short_n = cli_seconds(commands, repeats, out)
+        one_job = per_second(frames - 1, long1 - short1)
+        n_jobs = per_second(frames - 1, long_n - short_n)
         rows.append(
             [
-                spec,
-                f"{check[1]:.2f}",
-                f"{check[0] - check[1]:.3f}",
-                f"{vf / (check[0] - check[1]) / 1e6:,.1f}",
-                f"{write[1]:.2f}",
-                f"{write[0] - write[1]:.3f}",
-                f"{vf / (write[0] - write[1]) / 1e6:,.1f}",
+                fmt,
+                f"{short1:.2f}",
+                f"{one_job:,.0f}",
+                f"{short_n:.2f}",
+                f"{n_jobs:,.0f}",
+                f"{n_jobs / one_job:.2f}x",
             ]
         )
     return rows
@@ -271,6 +376,10 @@ def main(argv=None):
                     f"{1e9 / rate:.1f}",
                 ]
             )
+    print(
+        f"engine in-process, strip rigs (bench/rigs.py): vertex-frames/s of each method, "
+        f"best of {repeats} full passes after an untimed one"
+    )
     table(rows, ["vertices", "bones", "frames", "method", "M vf/s", "vs loop", "vs copy", "ns/vf"])
 
     # Rigs the engine was not tuned on: crowds of parts on a branching bone
@@ -284,7 +393,10 @@ def main(argv=None):
         for spec in METHODS:
             row.append(f"{engine_rate(rig, animator, spec, repeats) / 1e6:,.1f}")
         rows.append(row)
-    print("crowd rigs (bench/rigs_unseen.py), M vertex-frames/s")
+    print(
+        "engine in-process, crowd rigs (bench/rigs_unseen.py): M vertex-frames/s, "
+        f"best of {repeats} full passes after an untimed one"
+    )
     table(rows, ["seed", "parts", "vertices", "bones", "frames", *METHODS])
 
     # Growth: time per frame against frames, vertices and bones (one at a time).
@@ -311,34 +423,38 @@ def main(argv=None):
                     f"{1e9 / rate:.1f}",
                 ]
             )
-    print("cost against frames, vertices and bones (linear: constant ns/vf down each group)")
+    print(
+        f"engine in-process, cost against frames, vertices and bones, best of {repeats} "
+        "(linear: constant ns/vf down each group)"
+    )
     table(rows, ["vertices", "bones", "frames", "method", "total ms", "us/frame", "ns/vf"])
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         n, bones, f = (5_000, 16, 200) if quick else (20_000, 32, 1000)
         outside_repeats = 1 if quick else 5  # a difference of two runs: noisier
-        rows = outside_rates(tmp, n, bones, f, outside_repeats)
+        how = (
+            f"{n:,} vertices, {bones} bones, {f} frames, minus the same run on one frame "
+            f"(each best of {outside_repeats}, the two alternated)"
+        )
+        rows = outside_rates(tmp, write_rig_files(tmp, n, bones, f), n, f, outside_repeats)
         print(
-            f"from outside: the command line on {n:,} vertices, {bones} bones, {f} frames, "
-            "minus the same run on one frame (best of "
-            f"{outside_repeats}); validate = evaluated and checked, deform = also written to npy"
+            f"from outside, strip rig: the command line on {how}; "
+            "validate = evaluated and checked, deform = also written to npy"
         )
-        table(
-            rows,
-            [
-                "method",
-                "start-up s",
-                "validate s",
-                "M vf/s",
-                "start-up s",
-                "deform npy s",
-                "M vf/s",
-            ],
-        )
+        table(rows, OUTSIDE_HEADER)
+
+        # The same on rigs the engine was not tuned on; deform on the first only.
+        rows = []
+        for seed in (0, 1, 2):
+            files = write_crowd_files(tmp, n, bones, f, seed)
+            for row in outside_rates(tmp, files, n, f, outside_repeats, deform=seed == 0):
+                rows.append([f"crowd {seed}", *row])
+        print(f"from outside, crowd rigs (bench/rigs_unseen.py, seed 0 to 2): {how}")
+        table(rows, ["rig", *OUTSIDE_HEADER])
 
         big_frames = 1000 if quick else 5000
-        rig_path, anim_path = write_rig_files(tmp, 20_000, 32, big_frames)
+        rig_path, anim_path, _ = write_rig_files(tmp, 20_000, 32, big_frames)
         out = tmp / "npy-out"
         rss, elapsed = peak_rss_mb(
             [
@@ -360,14 +476,46 @@ def main(argv=None):
         )
 
         render_frames = 96 if quick else 240
-        rig_path, anim_path = write_rig_files(tmp, 1000, 16, render_frames)
+        writer_repeats = 1 if quick else 3
+        strip = write_rig_files(tmp, 1000, 16, render_frames)
         rows = []
         for fmt in ("png", "svg", "csv"):
-            one = writer_rate(rig_path, anim_path, fmt, 1, render_frames)
-            many = writer_rate(rig_path, anim_path, fmt, args.jobs, render_frames)
+            runs = [
+                partial(writer_seconds, strip[0], strip[1], fmt, jobs, render_frames)
+                for jobs in (1, args.jobs)
+            ]
+            one, many = (render_frames / t for t in best_interleaved(runs, writer_repeats))
             rows.append([fmt, f"{one:,.0f}", f"{many:,.0f}", f"{many / one:.2f}x"])
-        print(f"frame writers, 1,000 vertices, 512 px, {render_frames} frames (incl. pool start)")
+        print(
+            f"frame writers in-process, strip rig, 1,000 vertices, 512 px, {render_frames} frames: "
+            f"pass two alone, pool start included (best of {writer_repeats}, 1 and "
+            f"{args.jobs} jobs alternated)"
+        )
         table(rows, ["format", "frames/s 1 job", f"frames/s {args.jobs} jobs", "speed-up"])
+
+        # The same from outside, on the strip and on a crowd rig of as many vertices.
+        for label, files in (
+            ("strip rig", strip),
+            ("crowd rig (seed 0)", write_crowd_files(tmp, 1000, 16, render_frames, 0)),
+        ):
+            rows = outside_writers(tmp, files, render_frames, args.jobs, writer_repeats)
+            print(
+                f"frame writers from outside, {label}, 1,000 vertices, 512 px: "
+                f"`ccm deform --method lbs --format F --jobs J` on {render_frames} frames "
+                f"minus the same on one frame: {render_frames - 1} frames / the difference "
+                f"(each best of {writer_repeats}, all four runs alternated)"
+            )
+            table(
+                rows,
+                [
+                    "format",
+                    "start-up s 1 job",
+                    "frames/s 1 job",
+                    f"start-up s {args.jobs} jobs",
+                    f"frames/s {args.jobs} jobs",
+                    "speed-up",
+                ],
+            )
         print(
             "the machine's own ceiling for 2 jobs (two CPU-bound processes at once "
             f"against one alone, best of 3): {two_process_ceiling():.2f}x"
