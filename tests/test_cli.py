@@ -352,6 +352,25 @@ def test_checking_commands_do_not_load_the_renderer(strip_files):
     assert done.stdout.strip().splitlines()[-1] == "[]"
 
 
+@pytest.mark.parametrize(("formats", "loaded"), [("svg,csv", []), ("svg,png", ["matplotlib"])])
+def test_only_png_frames_load_matplotlib(strip_files, tmp_path, formats, loaded):
+    # SVG is written as text: a run without PNG skips ~0.5 s of importing matplotlib.
+    rig, anim = strip_files
+    code = (
+        "import sys\n"
+        "from ccm_cli.cli import main\n"
+        "try:\n"
+        f"    main(['deform', {str(rig)!r}, {str(anim)!r}, '-o', {str(tmp_path)!r},"
+        f" '--format', {formats!r}, '--jobs', '1'])\n"
+        "except SystemExit as exc:\n"
+        "    assert exc.code == 0, exc.code\n"
+        "print(sorted(m for m in ('matplotlib',) if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip().splitlines()[-1] == str(loaded)
+    assert (tmp_path / "ccm" / "frame_00003.svg").exists()
+
+
 def test_a_shard_manifest_is_an_output_too(tmp_path):
     rig = write_json(tmp_path / "manifest_00000-00005.json", strip_rig())
     anim = write_json(tmp_path / "anim.json", anim_for(BEND_ANIM))

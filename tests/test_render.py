@@ -264,7 +264,7 @@ def wobbly_rig(n: int = 60, *, triangles: bool = False):
 
 def figure_pixels(r: FrameRenderer, vertices, bones, frame) -> np.ndarray:
     """The frame as a matplotlib figure draws it: the same artists plus a
-    `Text` in one figure, `FigureCanvasAgg.draw` under `render._RC`."""
+    `Text` in one figure, `FigureCanvasAgg.draw` under `agg._RC`."""
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -272,22 +272,23 @@ def figure_pixels(r: FrameRenderer, vertices, bones, frame) -> np.ndarray:
     from matplotlib.text import Text
     from matplotlib.transforms import IdentityTransform
 
-    from ccm_cli import render
+    from ccm_cli import agg, render
 
     st = r.style
-    with matplotlib.rc_context(render._RC):
+    with matplotlib.rc_context(agg._RC):
         figure = Figure(
-            figsize=render._inches(r.width, r.height), dpi=render.DPI, facecolor=st.background
+            figsize=agg._inches(r.width, r.height), dpi=render.DPI, facecolor=st.background
         )
         canvas = FigureCanvasAgg(figure)
-        artists = render._FrameArtists(figure, r._geometry, r._rig_to_display(), st, render.DPI)
+        transform = agg.rig_to_display(r.box, r.scale)
+        artists = agg._FrameArtists(figure, r._geometry, transform, st, render.DPI)
         title = Text(
             st.text_pad,
             r.height - (st.text_pad + st.font_size * 0.8),
             f"{r.title}, frame {frame}",
             color=st.text,
             fontproperties=FontProperties(
-                fname=render._FONT, size=render._points(st.font_size, render.DPI)
+                fname=agg._FONT, size=agg._points(st.font_size, render.DPI)
             ),
             horizontalalignment="left",
             verticalalignment="baseline",
@@ -320,16 +321,16 @@ def test_png_has_the_pixels_of_matplotlibs_own_figure_drawing(triangles, backgro
 def test_title_composes_frame_numbers_as_whole_strings_shape():
     from matplotlib.backends.backend_agg import RendererAgg, get_hinting_flag
 
-    from ccm_cli import render
+    from ccm_cli import agg, render
 
-    if not render._GLYPH_CACHE:
+    if not agg._GLYPH_CACHE:
         pytest.skip("matplotlib draws text in one piece")
     r = renderer(size=128)
     r.png(square_rig()[2], BONES, frame=0)
-    title = r._title
-    agg = RendererAgg(128, 128, render.DPI)
-    with render._default_rc():
-        font = agg._prepare_font(title.font)
+    title = r._canvas.title
+    renderer_agg = RendererAgg(128, 128, render.DPI)
+    with agg._default_rc():
+        font = renderer_agg._prepare_font(title.font)
         flags = get_hinting_flag()
         numbers = [*range(0, 1200, 7), 9999, 10000, 12345, 99999, 1000000]
         for head in ["ccm_tension-0.5, frame ", "lbs, frame ", "psd 2, frame ", "x"]:
