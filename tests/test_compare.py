@@ -356,3 +356,22 @@ def test_resume_draws_the_missing_compare_frames_only(files, tmp_path):
     assert _compare(files, out, *args, "--resume").exit_code == 0
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == full
     assert kept.stat().st_mtime_ns == stamp  # not drawn again
+
+
+@pytest.mark.parametrize("overlay", [False, True])
+def test_compare_renderers_pickle_for_spawned_workers(overlay):
+    import pickle
+
+    from ccm_cli import formats, panels
+    from ccm_cli.model import RigData
+
+    rig = RigData.from_rig(formats.parse_rig(RIG))
+    labels = ["lbs", "ccm"]
+    view = (-10.0, -40.0, 240.0, 60.0)
+    made = panels.compare_renderer(rig.parts, rig.kinds, labels, view, size=64, overlay=overlay)
+    positions = [rig.rest + 1.0, rig.rest - 2.0]
+    bones = np.array([[[0.0, 0.0], [100.0, 0.0]], [[100.0, 0.0], [200.0, 0.0]]])
+    first = made.png(positions, bones, 3)
+    copy = pickle.loads(pickle.dumps(made))
+    assert copy.png(positions, bones, 3) == first
+    assert Image.open(io.BytesIO(first)).size == (made.width, made.height)
