@@ -280,9 +280,8 @@ def crowd_anim(n_bones: int, frames: int, seed: int = 1, *, fps: float = 50.0) -
             keys.append(key)
         track = {"rotation": keys}
         if j == 0 or rng.random() < 0.1:
-            track["translation"] = [
-                {"t": 0.0, "value": [0.0, 0.0]},
-                {"t": float(duration), "value": rng.uniform(-30.0, 30.0, 2).tolist()},
-            ]
+            end = {"t": float(duration), "value": rng.uniform(-30.0, 30.0, 2).tolist()}
+            # One frame (duration 0) holds one key: key times must increase.
+            track["translation"] = [{"t": 0.0, "value": [0.0, 0.0]}] + ([end] if duration else [])
         tracks[f"b{j}"] = track
     return {"format": "ccm-anim", "version": 1, "fps": fps, "duration": duration, "tracks": tracks}
