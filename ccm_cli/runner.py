@@ -312,7 +312,8 @@ def write_frames(
         if begin is not None:
             begin()
         if framed or extra is not None or panels is not None:
-            _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume, panels)
+            panel = (panels, panel_folder) if panels is not None else None
+            _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume, panel)
         for npy in npys:
             npy.close()
     except BaseException:
@@ -326,10 +327,12 @@ def write_frames(
     return outputs
 
 
-def _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume, panels=None):
-    """Evaluate the frames again and draw them, in-process or in a pool."""
+def _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume, panel=None):
+    """Evaluate the frames again and draw them, in-process or in a pool;
+    ``panel``, ``(renderer, folder)`` of the compare frames."""
     start, stop = frames
     width = frame_width(job.count)
+    panels, panel_folder = panel if panel is not None else (None, None)
     drawing = bool(framed) or panels is not None
     pooled, write = False, None
     if drawing:
@@ -341,7 +344,6 @@ def _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume, 
             if views is not None and framed
             else [None] * len(folders)
         )
-        panel_folder = None if panels is None else folders[0].parent / PANEL_FOLDER
         writer = parallel.FrameWriter(
             renderers, folders, job.rig.parts, framed, width, panels, panel_folder
         )
@@ -353,7 +355,7 @@ def _draw(job, folders, views, framed, frames, size, show, extra, jobs, resume, 
         per_frame = 1
     checked = [(folder, ext) for folder in folders for ext in framed]
     if panels is not None:
-        checked.append((folders[0].parent / PANEL_FOLDER, "png"))
+        checked.append((panel_folder, "png"))
 
     def written(frame: int) -> bool:
         return all((folder / frame_name(frame, width, ext)).exists() for folder, ext in checked)
