@@ -175,9 +175,10 @@ class FrameWriter:
 
     def frame_seconds(self, method: int = 0) -> float:
         """Rough seconds to write one frame of ``method`` (`frame_seconds`);
-        a compare frame costs a PNG frame per method."""
+        a compare frame costs what a PNG frame of as many pixels does (side by
+        side, the panels' widths add up)."""
         if method == PANELS:
-            return len(self.panels.labels) * frame_seconds(("png",), 0, self.panels.height)
+            return PNG_SECONDS * self.panels.width * self.panels.height / 512**2
         size = self.renderers[0].size if self.renderers and self.renderers[0] else 512
         return frame_seconds(self.formats, self.n_vertices, size)
 
