@@ -11,14 +11,13 @@ method (and, for ``ccm compare``, the renderer of its side-by-side frames),
 built once in the pool's initializer and reused for every frame. A task is a
 batch of consecutive frames of one method, or of every method at once for the
 compare frames (`PANELS`): positions and bone segments as compact float64
-arrays, never one frame at a time. The parent
-keeps every worker's queue a couple of tasks deep and draws any batch that
-finds the queues full itself, so the load balances without a schedule; the
-last frames submitted are held back and shared out in small tasks at the end,
-so that the processes finish together. Tasks are sized by an estimate of the
-drawing they hold (`frame_seconds`).
-Workers write their files themselves (`output.atomic_write`), so only frame
-counts travel back.
+arrays, never one frame at a time. The parent keeps every worker's queue a
+couple of tasks deep and draws any batch that finds the queues full itself,
+so the load balances without a schedule; the last frames submitted are held
+back and shared out in small tasks at the end, so that the processes finish
+together. Tasks are sized by an estimate of the drawing they hold
+(`frame_seconds`). Workers write their files themselves
+(`output.atomic_write`), so only frame counts travel back.
 
 Workers are forked where that is known to be safe, and spawned elsewhere
 (`start_method`). A forked worker starts in milliseconds with matplotlib

@@ -395,6 +395,9 @@ def _pass_two(job, start, stop, framed, write, extra, bar, skip=None, skipped=No
     ``panels`` every method's at once (`parallel.PANELS`), leaving out frames
     for which ``skip(frame)`` is true (``skipped(k)`` counts them)."""
     rig = job.rig
+    drawing = bool(framed) or panels
+    if panels:
+        from ccm_cli.parallel import PANELS
     for chunk, keep, positions in job.evaluator.run(start, stop):
         a, b = _span(keep)
         draw = np.arange(a, b)
@@ -402,14 +405,11 @@ def _pass_two(job, start, stop, framed, write, extra, bar, skip=None, skipped=No
             draw = np.array([i for i in draw if not skip(int(chunk.frames[i]))], dtype=np.int64)
             if skipped is not None and b - a > len(draw):
                 skipped(b - a - len(draw))
-        drawing = bool(framed) or panels
         segments = rig.skeleton.segments(chunk.world[draw]) if drawing else None
         if framed and len(draw):
             for m, pos in enumerate(positions):
                 write(m, chunk.frames[draw], pos[draw], segments)
         if panels and len(draw):
-            from ccm_cli.parallel import PANELS
-
             together = np.stack([pos[draw] for pos in positions], axis=1)
             write(PANELS, chunk.frames[draw], together, segments)
         if extra is not None:
