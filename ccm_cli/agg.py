@@ -502,7 +502,8 @@ class Canvas:
 
     def __init__(self, geometry, width: int, height: int, box, scale: float, style: Style):
         with _default_rc():
-            figure = Figure(figsize=_inches(width, height), dpi=DPI, facecolor=style.background)
+            size = figure_inches(width, height)
+            figure = Figure(figsize=size, dpi=DPI, facecolor=style.background)
             canvas = FigureCanvasAgg(figure)
             if canvas.get_width_height() != (width, height):  # pragma: no cover
                 raise AssertionError(f"Agg canvas {canvas.get_width_height()}")
@@ -540,7 +541,7 @@ class Canvas:
         return self.rgba
 
 
-def _inches(width: int, height: int) -> tuple[float, float]:
+def figure_inches(width: int, height: int) -> tuple[float, float]:
     """Figure size in inches whose Agg canvas is exactly ``width x height`` pixels.
 
     Agg truncates ``inches * dpi``; nudge up where the division lost the last bit.

@@ -32,13 +32,20 @@ from matplotlib.path import Path as MplPath
 from matplotlib.transforms import offset_copy
 from PIL import GifImagePlugin, Image
 
+from ccm_cli.agg import figure_inches
 from ccm_cli.errors import OutputError
 from ccm_cli.output import temp_path
-from ccm_cli.render import STYLE, FrameRenderer, Style, encode_png, frame_box, image_size
+from ccm_cli.render import (
+    DPI,
+    REFERENCE_SIZE,
+    STYLE,
+    FrameRenderer,
+    Style,
+    encode_png,
+    frame_box,
+    image_size,
+)
 
-#: Image size the style's pixel sizes are given for (as `render`).
-REFERENCE_SIZE = 512
-DPI = 100
 #: Outline colours of the methods in an overlay, and lines of the metrics plot.
 COLOURS = (
     "#1f77b4",
@@ -69,14 +76,6 @@ def union_box(views: Sequence[Sequence[float]]) -> tuple[float, float, float, fl
         float(v[:, 2].max()),
         float(v[:, 3].max()),
     )
-
-
-def _inches(pixels: int) -> float:
-    """Figure inches whose Agg canvas is exactly ``pixels`` (Agg truncates)."""
-    inches = pixels / DPI
-    while inches * DPI < pixels:
-        inches = float(np.nextafter(inches, np.inf))
-    return inches
 
 
 def _pt(pixels: float) -> float:
@@ -224,7 +223,7 @@ class Overlay:
         style, box = self.style, self.box
         with matplotlib.style.context(_STYLE):
             fig = Figure(
-                figsize=(_inches(self.width), _inches(self.height)),
+                figsize=figure_inches(self.width, self.height),
                 dpi=DPI,
                 facecolor=style.background,
             )

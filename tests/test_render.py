@@ -277,7 +277,7 @@ def figure_pixels(r: FrameRenderer, vertices, bones, frame) -> np.ndarray:
     st = r.style
     with matplotlib.rc_context(agg._RC):
         figure = Figure(
-            figsize=agg._inches(r.width, r.height), dpi=render.DPI, facecolor=st.background
+            figsize=agg.figure_inches(r.width, r.height), dpi=render.DPI, facecolor=st.background
         )
         canvas = FigureCanvasAgg(figure)
         transform = agg.rig_to_display(r.box, r.scale)
