@@ -16,7 +16,6 @@ so equal inputs give equal bytes. The GIF is streamed frame by frame to disk
 
 from __future__ import annotations
 
-import io
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -388,6 +387,8 @@ def metrics_png(frames: np.ndarray, labels: Sequence[str], series: Sequence[dict
         axes[-1].set_xlabel("frame")
         fig.align_ylabels(axes)
         fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
-    return buf.getvalue()
+        canvas = fig.canvas
+        canvas.draw()
+        # Encoded as the frames are (no row filters, no metadata): Pillow's
+        # adaptive filters in savefig took half of this plot's time.
+        return encode_png(np.asarray(canvas.buffer_rgba())[..., :3])
