@@ -4,10 +4,10 @@ animation, side by side, with quality metrics (SPEC §5, §7).
 Each spec's folder is exactly what `ccm deform` writes for it (the same
 `runner.Job` two-pass run). The side-by-side frames ``OUT/compare/`` are drawn
 by `runner.write_frames` beside the methods' own, in the same render workers;
-its chunk hook adds, per chunk and without holding frames, the metrics. With
-``--gif`` the hook draws the compare frames itself, in order, each also a frame
-of ``OUT/compare.gif``. At the end come ``OUT/metrics.csv``,
-``OUT/metrics.png`` and a summary on stdout.
+its chunk hook adds, per chunk and without holding frames, the metrics. At the
+end come ``OUT/compare.gif`` (``--gif``: the compare frames read back in
+order, one at a time), ``OUT/metrics.csv``, ``OUT/metrics.png`` and a summary
+on stdout.
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ from pathlib import Path
 
 import click
 import numpy as np
+from PIL import Image
 
 from ccm_cli import metrics, panels, runner
 from ccm_cli.commands.options import check_size, run_options, start_manifest, warn
-from ccm_cli.errors import UsageError
+from ccm_cli.errors import OutputError
 from ccm_cli.output import atomic_write, frame_name, frame_width
-from ccm_cli.render import encode_png
 
 CSV_HEADER = "frame,method," + ",".join(metrics.NAMES) + "\n"
 
@@ -33,7 +33,8 @@ def _number(x: float) -> str:
 
 
 class CompareOutputs:
-    """Everything `compare` writes beyond the method folders, fed chunk by chunk.
+    """What `compare` writes beyond the frames: the metrics, fed chunk by
+    chunk, and at the end the GIF, metrics.csv and metrics.png.
 
     Parameters
     ----------
@@ -47,15 +48,10 @@ class CompareOutputs:
     def __init__(self, job, out: Path, views, *, size: int, overlay: bool, gif: bool):
         self.job = job
         self.out = out
-        #: every file written (or kept, resuming), for the manifest
+        #: every file written here, for the manifest (the compare frames are
+        #: runner.write_frames' outputs)
         self.files: list[Path] = []
-        self.folder = out / "compare"
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UsageError(
-                f"cannot create output folder {str(self.folder)!r}: {exc.strerror}"
-            ) from exc
+        self.folder = out / runner.PANEL_FOLDER  # made and filled by runner.write_frames
         self.labels = [spec.text for spec in job.specs]
         self.width = frame_width(job.count)
         self.renderer = panels.compare_renderer(
@@ -69,24 +65,15 @@ class CompareOutputs:
         self.metrics = metrics.Metrics(job.rig)
         self.frames: list[np.ndarray] = []
         self.results: list[list[metrics.FrameMetrics]] = [[] for _ in job.specs]
-        self.gif = None
-        if gif:
-            self.gif = panels.GifWriter(
-                out / "compare.gif",
-                self.renderer.width,
-                self.renderer.height,
-                job.evaluator.animator.fps,
-            )
+        self.gif = gif
 
     @property
     def panels(self):
-        """The renderer `runner.write_frames` draws the compare frames with,
-        or None when they are drawn here (for the GIF, in order)."""
-        return self.renderer if self.gif is None else None
+        """The renderer `runner.write_frames` draws the compare frames with."""
+        return self.renderer
 
     def chunk(self, chunk, keep, positions) -> None:
-        """The `runner.write_frames` hook: metrics of a chunk, and with the GIF
-        its compare frames."""
+        """The `runner.write_frames` hook: the metrics of a chunk."""
         idx = np.nonzero(keep)[0]
         if not len(idx):
             return
@@ -94,27 +81,12 @@ class CompareOutputs:
         for i, pos in enumerate(positions):
             self.results[i].append(self.metrics.measure(pos[idx], matches))
         self.frames.append(chunk.frames[idx])
-        if self.gif is None:
-            return
-        segments = self.job.rig.skeleton.segments(chunk.world)
-        for i in idx:
-            frame = int(chunk.frames[i])
-            path = self.folder / frame_name(frame, self.width, "png")
-            self.files.append(path)
-            rgb = self.renderer.rgb([pos[i] for pos in positions], segments[i], frame)
-            atomic_write(path, encode_png(rgb))
-            self.gif.write(rgb)
-
-    def abort(self) -> None:
-        if self.gif is not None:
-            self.gif.abort()
 
     def finish(self) -> list[metrics.Summary]:
-        """Write metrics.csv, metrics.png and the GIF; return the summaries."""
-        if self.gif is not None:
-            self.gif.close()
-            self.files.append(self.gif.path)
+        """Write the GIF, metrics.csv and metrics.png; return the summaries."""
         frames = np.concatenate(self.frames) if self.frames else np.zeros(0, dtype=np.int64)
+        if self.gif:
+            self._write_gif(frames)
         joined = [
             {name: np.concatenate([getattr(m, name) for m in chunks]) for name in metrics.NAMES}
             for chunks in self.results
@@ -137,6 +109,30 @@ class CompareOutputs:
             metrics.summarize(spec.text, spec.name, self.job.rig, chunks)
             for spec, chunks in zip(self.job.specs, self.results, strict=True)
         ]
+
+    def _write_gif(self, frames: np.ndarray) -> None:
+        """``OUT/compare.gif`` from the compare frames written, read back in
+        order: the workers drew them in any order, and a GIF is a stream."""
+        gif = panels.GifWriter(
+            self.out / "compare.gif",
+            self.renderer.width,
+            self.renderer.height,
+            self.job.evaluator.animator.fps,
+        )
+        try:
+            for frame in frames.tolist():
+                path = self.folder / frame_name(frame, self.width, "png")
+                try:
+                    with Image.open(path) as image:
+                        rgb = np.asarray(image.convert("RGB"))
+                except OSError as exc:
+                    raise OutputError(f"cannot read back: {exc}", file=str(path)) from exc
+                gif.write(rgb)
+            gif.close()
+        except BaseException:
+            gif.abort()
+            raise
+        self.files.append(gif.path)
 
 
 def _csv_field(text: str) -> str:
@@ -222,27 +218,23 @@ def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, g
     )
     views, npys = runner.check_frames(job, out, formats_, frame_range, show=show, views=True)
     outputs = CompareOutputs(job, out, views, size=size, overlay=overlay, gif=gif)
-    try:
-        files = runner.write_frames(
-            job,
-            out,
-            views,
-            formats_,
-            frame_range,
-            size=size,
-            show=show,
-            extra=outputs.chunk,
-            jobs=jobs,
-            resume=resuming,
-            npys=npys,
-            begin=manifest.begin,
-            panels=outputs.panels,
-        )
-        summaries = outputs.finish()
-        manifest.finish(files + outputs.files, {npy.path: npy.sha256 for npy in npys})
-    except BaseException:
-        outputs.abort()
-        raise
+    files = runner.write_frames(
+        job,
+        out,
+        views,
+        formats_,
+        frame_range,
+        size=size,
+        show=show,
+        extra=outputs.chunk,
+        jobs=jobs,
+        resume=resuming,
+        npys=npys,
+        begin=manifest.begin,
+        panels=outputs.panels,
+    )
+    summaries = outputs.finish()
+    manifest.finish(files + outputs.files, {npy.path: npy.sha256 for npy in npys})
     start, stop = frame_range
     click.echo(summary_table(summaries))
     click.echo(
