@@ -375,3 +375,18 @@ def test_compare_renderers_pickle_for_spawned_workers(overlay):
     copy = pickle.loads(pickle.dumps(made))
     assert copy.png(positions, bones, 3) == first
     assert Image.open(io.BytesIO(first)).size == (made.width, made.height)
+
+
+def test_a_resumed_gif_is_the_full_runs_gif(files, tmp_path):
+    # The GIF is made from the compare frames on disk, kept ones included.
+    full, resumed = tmp_path / "full", tmp_path / "resumed"
+    args = ("--methods", "lbs,ccm", "--format", "csv", "--gif")
+    assert _compare(files, full, *args).exit_code == 0
+    assert _compare(files, resumed, *args).exit_code == 0
+    (resumed / "compare.gif").unlink()
+    (resumed / "compare" / "frame_00002.png").unlink()
+    manifest = json.loads((resumed / "manifest.json").read_text())
+    (resumed / "manifest.json").write_text(json.dumps({**manifest, "complete": False}))
+    assert _compare(files, resumed, *args, "--resume").exit_code == 0
+    assert (resumed / "compare.gif").read_bytes() == (full / "compare.gif").read_bytes()
+    assert Image.open(resumed / "compare.gif").n_frames == FRAMES
