@@ -54,6 +54,7 @@ class CompareOutputs:
         self.folder = out / runner.PANEL_FOLDER  # made and filled by runner.write_frames
         self.labels = [spec.text for spec in job.specs]
         self.width = frame_width(job.count)
+        #: draws the compare frames (in runner.write_frames, so in the workers)
         self.renderer = panels.compare_renderer(
             job.rig.parts,
             job.rig.kinds,
@@ -66,11 +67,6 @@ class CompareOutputs:
         self.frames: list[np.ndarray] = []
         self.results: list[list[metrics.FrameMetrics]] = [[] for _ in job.specs]
         self.gif = gif
-
-    @property
-    def panels(self):
-        """The renderer `runner.write_frames` draws the compare frames with."""
-        return self.renderer
 
     def chunk(self, chunk, keep, positions) -> None:
         """The `runner.write_frames` hook: the metrics of a chunk."""
@@ -231,7 +227,7 @@ def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, g
         resume=resuming,
         npys=npys,
         begin=manifest.begin,
-        panels=outputs.panels,
+        panels=outputs.renderer,
     )
     summaries = outputs.finish()
     manifest.finish(files + outputs.files, {npy.path: npy.sha256 for npy in npys})
