@@ -18,7 +18,7 @@ from pathlib import Path
 
 from ccm_cli import __version__
 from ccm_cli.errors import UsageError
-from ccm_cli.output import atomic_write
+from ccm_cli.files import atomic_write
 
 FORMAT = "ccm-manifest"
 

@@ -1,9 +1,10 @@
-"""Writing outputs safely: every file goes to a temporary name in its folder
-and is renamed into place, so an interrupted run leaves only whole files."""
+"""Frame files' names and encoders: vertex CSVs and ``vertices.npy``, written
+through `files` (a temporary name, then a rename)."""
 
 from __future__ import annotations
 
 import hashlib
+import io
 import mmap
 import os
 from collections import deque
@@ -13,31 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from ccm_cli.errors import OutputError
+from ccm_cli.files import AtomicFile
 from ccm_cli.layout import PartLayout
-
-TEMP_PREFIX = ".ccm-tmp-"
-
-
-def temp_path(path: Path) -> Path:
-    """A temporary sibling of ``path`` that ccm recognises as its own."""
-    return path.with_name(f"{TEMP_PREFIX}{os.getpid()}-{path.name}")
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    tmp = temp_path(path)
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(path)) from exc
-    except BaseException:
-        # Interrupted between open and rename: leave no temporary file behind.
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def frame_name(frame: int, width: int, ext: str) -> str:
@@ -96,21 +74,39 @@ class NpyWriter:
 
     def __init__(self, path: Path, frames: int, n: int):
         self.path = Path(path)
-        self.tmp = temp_path(self.path)
         self.frames = frames
         self.sha256 = None
         self._released = 0
         self._next = 0
         self._pending = deque()
         self._thread = None
+        self.array = None
+        self._file = AtomicFile(self.path, readable=True)
+        self.tmp = self._file.tmp
         try:
-            self.array = np.lib.format.open_memmap(
-                self.tmp, mode="w+", dtype=np.float64, shape=(frames, n, 2)
-            )
-            with open(self.tmp, "rb+") as fh:
-                if hasattr(os, "posix_fallocate"):
-                    os.posix_fallocate(fh.fileno(), 0, os.fstat(fh.fileno()).st_size)
-                self._digest = hashlib.sha256(fh.read(self.array.offset))
+            header = io.BytesIO()
+            dtype = np.dtype(np.float64)
+            shape = (frames, n, 2)
+            fields = {
+                "descr": np.lib.format.dtype_to_descr(dtype),
+                "fortran_order": False,
+                "shape": shape,
+            }
+            try:
+                np.lib.format.write_array_header_1_0(header, fields)
+            except ValueError:  # a header too long for version 1.0
+                header = io.BytesIO()
+                np.lib.format.write_array_header_2_0(header, fields)
+            head = header.getvalue()
+            fh = self._file.fh
+            fh.write(head)
+            fh.flush()
+            size = len(head) + frames * n * 2 * dtype.itemsize
+            os.ftruncate(fh.fileno(), size)
+            if hasattr(os, "posix_fallocate"):
+                os.posix_fallocate(fh.fileno(), 0, size)
+            self.array = np.memmap(fh, dtype=dtype, mode="r+", offset=len(head), shape=shape)
+            self._digest = hashlib.sha256(head)
         except OSError as exc:
             self.abort()
             raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(path)) from exc
@@ -167,10 +163,7 @@ class NpyWriter:
         the bytes of `atomic_write` do). Syncing 320 MB here cost 0.2 s."""
         self.drain()
         self.array = None
-        try:
-            os.replace(self.tmp, self.path)
-        except OSError as exc:
-            raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(self.path)) from exc
+        self._file.commit()
         if self._digest is not None and self._next == self.frames:
             self.sha256 = self._digest.hexdigest()
 
@@ -182,4 +175,4 @@ class NpyWriter:
             self._thread = None
         self._pending.clear()
         self.array = None
-        self.tmp.unlink(missing_ok=True)
+        self._file.abort()

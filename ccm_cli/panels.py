@@ -16,7 +16,6 @@ so equal inputs give equal bytes. The GIF is streamed frame by frame to disk
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -32,8 +31,7 @@ from matplotlib.transforms import offset_copy
 from PIL import GifImagePlugin, Image
 
 from ccm_cli.agg import figure_inches
-from ccm_cli.errors import OutputError
-from ccm_cli.output import temp_path
+from ccm_cli.files import AtomicFile
 from ccm_cli.render import (
     DPI,
     REFERENCE_SIZE,
@@ -275,23 +273,18 @@ class GifWriter:
 
     def __init__(self, path: Path, width: int, height: int, fps: float):
         self.path = Path(path)
-        self.tmp = temp_path(self.path)
         self.size = (width, height)
         self.palette = None
         # GIF delays are centiseconds; viewers treat less than 2 as slow.
         self.duration = 10 * max(2, int(round(100.0 / fps)))
-        try:
-            self.fh = open(self.tmp, "wb")
-            self.fh.write(
-                b"GIF89a"
-                + width.to_bytes(2, "little")
-                + height.to_bytes(2, "little")
-                + b"\x00\x00\x00"  # no global colour table
-                + b"\x21\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00"  # loop forever
-            )
-        except OSError as exc:
-            self.tmp.unlink(missing_ok=True)
-            raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(path)) from exc
+        self.file = AtomicFile(self.path)
+        self.file.write(
+            b"GIF89a"
+            + width.to_bytes(2, "little")
+            + height.to_bytes(2, "little")
+            + b"\x00\x00\x00"  # no global colour table
+            + b"\x21\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00"  # loop forever
+        )
 
     def write(self, rgb: np.ndarray) -> None:
         image = Image.fromarray(rgb, "RGB")
@@ -303,25 +296,14 @@ class GifWriter:
             )
         image = image.quantize(palette=self.palette, dither=Image.Dither.NONE)
         data = GifImagePlugin.getdata(image, duration=self.duration, include_color_table=True)
-        try:
-            self.fh.write(b"".join(data))
-        except OSError as exc:
-            self.abort()
-            raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(self.path)) from exc
+        self.file.write(b"".join(data))
 
     def close(self) -> None:
-        try:
-            self.fh.write(b"\x3b")
-            self.fh.close()
-            os.replace(self.tmp, self.path)
-        except OSError as exc:
-            self.abort()
-            raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(self.path)) from exc
+        self.file.write(b"\x3b")
+        self.file.commit()
 
     def abort(self) -> None:
-        if not self.fh.closed:
-            self.fh.close()
-        self.tmp.unlink(missing_ok=True)
+        self.file.abort()
 
 
 #: Rows of the metrics plot: (metric, axis label).

@@ -48,8 +48,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ccm_cli import files
 from ccm_cli.errors import CcmError, OutputError
-from ccm_cli.output import TEMP_PREFIX, CsvWriter, atomic_write, frame_name
+from ccm_cli.files import atomic_write
+from ccm_cli.output import CsvWriter, frame_name
 
 #: Frame formats drawn per frame (npy is one array, written by the parent).
 FRAME_FORMATS = ("svg", "png", "csv")
@@ -374,9 +376,7 @@ class RenderPool:
 def remove_temporaries(folders, pids) -> None:
     """Remove the temporary files that processes ``pids`` left in ``folders``."""
     for folder in folders:
-        for pid in pids:
-            for path in Path(folder).glob(f"{TEMP_PREFIX}{pid}-*"):
-                path.unlink(missing_ok=True)
+        files.remove_temporaries(folder, pids)
 
 
 def renderers_for(job, views, size: int) -> list:

@@ -22,8 +22,6 @@ import json
 import math
 import os
 import re
-import shutil
-import tempfile
 import time
 import xml.etree.ElementTree as ET
 from collections import Counter
@@ -32,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ccm_cli import files
 from ccm_cli.errors import InputError, OutputError, UsageError
 
 #: The vertex CSV header (SPEC §5).
@@ -767,41 +766,15 @@ def apply_update(baseline: str | os.PathLike, output: str | os.PathLike, plan: U
 
 
 def write_atomic(path: str | os.PathLike, data: bytes) -> None:
-    """Write `data` to `path` through a temp file in the same folder and
-    ``os.replace``, so readers see the old file or the new one, never half."""
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
-    except OSError as exc:
-        raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(path)) from None
+    """`files.atomic_write`, making the folder first."""
+    files.make_folder(Path(path).parent)
+    files.atomic_write(path, data)
 
 
 def copy_atomic(source: Path, target: Path) -> None:
     """Copy a file as `write_atomic` writes one."""
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        os.close(fd)
-        try:
-            shutil.copyfile(source, tmp)
-            os.replace(tmp, target)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
-    except OSError as exc:
-        raise OutputError(
-            f"cannot copy {str(source)!r}: {exc.strerror or exc}", file=str(target)
-        ) from None
+    files.make_folder(Path(target).parent)
+    files.copy_atomic(source, target)
 
 
 def write_png(path: Path, image: np.ndarray) -> None:

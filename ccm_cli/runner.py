@@ -27,9 +27,9 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ccm_cli import pipeline
+from ccm_cli import files, pipeline
 from ccm_cli.errors import UsageError
-from ccm_cli.output import TEMP_PREFIX, NpyWriter, frame_name, frame_width
+from ccm_cli.output import NpyWriter, frame_name, frame_width
 
 FORMATS = ("svg", "png", "csv", "npy")
 
@@ -204,7 +204,7 @@ def check_frames(job: Job, out: Path, formats: tuple, frames, *, show: bool, vie
             name = npy_name(frames, job.count)
             for spec in job.specs:
                 folder = out / spec.label
-                _make_folder(folder, made)
+                files.make_folder(folder, made)
                 npys.append(NpyWriter(folder / name, frames[1] - frames[0], job.rig.n))
         found = job.scan(show=show, views=views, frames=frames, npys=npys)
     except BaseException:
@@ -217,16 +217,6 @@ def check_frames(job: Job, out: Path, formats: tuple, frames, *, show: bool, vie
                 pass
         raise
     return found, npys
-
-
-def _make_folder(folder: Path, made: list) -> None:
-    """Make ``folder`` and its missing parents, listing the ones made in ``made``."""
-    missing = [p for p in [folder, *folder.parents] if not p.exists()]
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create output folder {str(folder)!r}: {exc.strerror}") from exc
-    made.extend(reversed(missing))
 
 
 #: Files `compare` writes at the top of OUT.
@@ -299,13 +289,13 @@ def write_frames(
     drawn = folders + ([panel_folder] if panel_folder is not None else [])
     try:
         for folder in drawn:
-            _make_folder(folder, [])
+            files.make_folder(folder)
         if resume:
             # Temporary files of the interrupted run (killed before it could
             # clean up); this run's own npy temporaries are kept.
             own = {npy.tmp for npy in npys}
             for folder in drawn + [out]:
-                for path in folder.glob(f"{TEMP_PREFIX}*"):
+                for path in folder.glob(f"{files.TEMP_PREFIX}*"):
                     if path not in own:
                         path.unlink(missing_ok=True)
         outputs += [npy.path for npy in npys]

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from conftest import BEND_ANIM, ROOT, anim_for, strip_rig, write_json
 
-from ccm_cli import output
+from ccm_cli import files, output
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 
@@ -90,7 +90,7 @@ def assert_whole_frames(folder: Path) -> None:
 
 
 def temp_files(folder: Path) -> list[str]:
-    return sorted(p.name for p in folder.iterdir() if p.name.startswith(output.TEMP_PREFIX))
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith(files.TEMP_PREFIX))
 
 
 @pytest.mark.parametrize(
@@ -134,12 +134,12 @@ def test_sigkill_leaves_whole_frames(tmp_path, jobs):
 
 
 def test_an_interrupted_write_leaves_no_temporary_file(tmp_path, monkeypatch):
-    def interrupted(src, dst):
+    def interrupted(src, dst, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(output.os, "replace", interrupted)
+    monkeypatch.setattr(files.os, "replace", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        output.atomic_write(tmp_path / "frame_00000.csv", b"part,vertex,x,y\n")
+        files.atomic_write(tmp_path / "frame_00000.csv", b"part,vertex,x,y\n")
     assert temp_files(tmp_path) == []
 
 

@@ -22,7 +22,8 @@ from PIL import Image
 from ccm_cli import metrics, panels, runner
 from ccm_cli.commands.options import check_size, run_options, start_manifest, warn
 from ccm_cli.errors import OutputError
-from ccm_cli.output import atomic_write, frame_name, frame_width
+from ccm_cli.files import atomic_write
+from ccm_cli.output import frame_name, frame_width
 
 CSV_HEADER = "frame,method," + ",".join(metrics.NAMES) + "\n"
 

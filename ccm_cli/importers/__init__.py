@@ -10,14 +10,13 @@ warnings about what ccm cannot represent. `write_result` validates them with
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ccm_cli.errors import InputError, OutputError, UsageError
+from ccm_cli import files
+from ccm_cli.errors import InputError, UsageError
 from ccm_cli.importers.mesh import clean, file_stem
 
 
@@ -151,20 +150,6 @@ def dumps(doc: dict) -> str:
     return enc(doc, 0) + "\n"
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(path)) from None
-
-
 def validate(result: ImportResult) -> None:
     """Check the documents with `ccm_cli.formats` (when it is there)."""
     try:
@@ -184,10 +169,7 @@ def write_result(result: ImportResult, out_dir, *, source=None) -> list[Path]:
     """
     validate(result)
     out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot create: {exc.strerror or exc}", file=str(out)) from None
+    files.make_folder(out)
     targets = [(out / f"{result.name}.rig.json", result.rig)]
     targets += [
         (out / f"{result.name}.{stem}.anim.json", doc) for stem, doc in result.animations.items()
@@ -199,5 +181,5 @@ def write_result(result: ImportResult, out_dir, *, source=None) -> list[Path]:
                 raise UsageError(f"{path}: would overwrite the source file")
     texts = [(path, dumps(doc)) for path, doc in targets]
     for path, text in texts:
-        _write_atomic(path, text)
+        files.atomic_write(path, text.encode("utf-8"))
     return [path for path, _ in texts]
