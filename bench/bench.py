@@ -39,7 +39,8 @@ sys.path.insert(0, str(HERE.parent))
 from rigs import strip_anim, strip_rig  # noqa: E402
 from rigs_unseen import crowd_anim, crowd_rig  # noqa: E402
 
-from ccm_cli import formats, pipeline, runner  # noqa: E402
+from ccm_cli import formats, pipeline  # noqa: E402
+from ccm_cli import run as runs  # noqa: E402
 from ccm_cli.model import RigData  # noqa: E402
 from ccm_cli.parallel import default_jobs, start_method  # noqa: E402
 
@@ -196,13 +197,15 @@ def best_interleaved(runs, repeats):
 def writer_seconds(rig_path, anim_path, fmt, jobs, frames):
     """Seconds of pass two alone (the scan before it untimed) writing ``fmt``
     with ``jobs`` workers, pool start included."""
-    job = runner.Job(
+    job = runs.Job(
         str(rig_path), str(anim_path), pipeline.parse_specs(["lbs"]), warn=lambda m: None
     )
-    views = job.scan()
     with tempfile.TemporaryDirectory() as out:
+        options = runs.Options(Path(out), formats=(fmt,), frames=f"0:{frames}", jobs=jobs)
+        run = runs.Run(job, options, command="deform", warn=lambda m: None)
+        run.views = run._check()  # pass one, untimed
         t = time.perf_counter()
-        runner.write_frames(job, Path(out), views, (fmt,), (0, frames), jobs=jobs)
+        run._write(None)
         return time.perf_counter() - t
 
 

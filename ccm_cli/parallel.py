@@ -9,8 +9,8 @@ from the first frame hides the workers' start-up (~1 s: an interpreter, numpy
 and matplotlib each). Each worker holds one `render.FrameRenderer` per
 method (and, for ``ccm compare``, the renderer of its side-by-side frames),
 built once in the pool's initializer and reused for every frame. A task is a
-batch of consecutive frames of one method, or of every method at once for the
-compare frames (`PANELS`): positions and bone segments as compact float64
+batch of consecutive frames of one `Target`: a method's folder, or the
+compare frames that show every method at once: positions and bone segments as compact float64
 arrays, never one frame at a time. The parent keeps every worker's queue a
 couple of tasks deep and draws any batch that finds the queues full itself,
 so the load balances without a schedule; the last frames submitted are held
@@ -44,17 +44,16 @@ import signal
 import sys
 import warnings
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ccm_cli import files
+from ccm_cli import files, frameformats
 from ccm_cli.errors import CcmError, OutputError
 from ccm_cli.files import atomic_write
 from ccm_cli.output import CsvWriter, frame_name
 
-#: Frame formats drawn per frame (npy is one array, written by the parent).
-FRAME_FORMATS = ("svg", "png", "csv")
 #: Seconds of drawing per task (estimated by `frame_seconds`): enough to
 #: amortize a task's pickling and hand-over (~1 ms), so 8 PNG frames of 512 px
 #: but ~30 SVG or CSV frames of 1,000 vertices, at most `MAX_TASK_FRAMES`.
@@ -81,7 +80,7 @@ def frame_seconds(formats, n_vertices: int, size: int = 512) -> float:
     return sum(
         PNG_SECONDS * (size / 512) ** 2 if f == "png" else TEXT_SECONDS_PER_VERTEX * n_vertices
         for f in formats
-        if f in FRAME_FORMATS
+        if frameformats.FORMATS[f].per_frame
     )
 
 
@@ -138,86 +137,91 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-#: The ``method`` of `FrameWriter.write` that stands for the compare frames.
-PANELS = -1
+@dataclass
+class Target:
+    """Where one kind of frame goes: a folder, the renderer that draws it and
+    the formats written there. A method's frames take positions (n, 2) per
+    frame; the compare frames (``together``) every method's at once, (m, n, 2).
+
+    ``csv`` is the rig's `output.CsvWriter` where ``formats`` has csv.
+    """
+
+    folder: Path
+    renderer: object
+    formats: tuple
+    together: bool = False
+    csv: object = None
+
+    def __post_init__(self):
+        self.folder = Path(self.folder)
+        self.formats = tuple(f for f in frameformats.FORMATS if f in self.formats)
+        self.encoders = [
+            (frameformats.FORMATS[f].ext, frameformats.FORMATS[f].encoder()) for f in self.formats
+        ]
+
+
+def encode_svg(target: Target, frame: int, positions, segments) -> bytes:
+    return target.renderer.svg(positions, segments, frame=frame)
+
+
+def encode_png(target: Target, frame: int, positions, segments) -> bytes:
+    return target.renderer.png(positions, segments, frame=frame)
+
+
+def encode_csv(target: Target, frame: int, positions, segments) -> bytes:
+    return target.csv.encode(positions)
 
 
 class FrameWriter:
-    """Writes the frame files of one or more methods: one renderer per method,
-    and optionally the compare frames that show every method at once.
+    """Writes the frame files of one or more targets: one per method, and
+    optionally the compare frames that show every method at once (the last).
 
     Parameters
     ----------
-    renderers : list of render.FrameRenderer, one per method
-    folders : list of Path, one per method
+    targets : list of `Target`
     parts : list of layout.PartLayout, for the CSV rows
-    formats : tuple of str, a subset of `FRAME_FORMATS`
     width : int, digits of frame numbers
-    panels : panels.SideBySide or panels.Overlay, optional
-        Draws the compare frames (PNG) into ``panel_folder``: `write` with
-        method `PANELS`.
     """
 
-    def __init__(
-        self, renderers, folders, parts, formats, width: int, panels=None, panel_folder=None
-    ):
-        self.renderers = renderers
-        self.folders = [Path(f) for f in folders]
-        self.formats = tuple(f for f in FRAME_FORMATS if f in formats)
-        self.csv = CsvWriter(parts) if "csv" in self.formats else None
+    def __init__(self, targets, parts, width: int):
+        self.targets = list(targets)
         self.n_vertices = sum(part.n for part in parts)
         self.width = width
-        self.panels = panels
-        self.panel_folder = None if panel_folder is None else Path(panel_folder)
+        if any("csv" in t.formats for t in self.targets):
+            csv = CsvWriter(parts)
+            for target in self.targets:
+                target.csv = csv if "csv" in target.formats else None
 
-    def files_per_frame(self) -> int:
-        """Calls of `write` per animation frame: one per method, and the compare frame."""
-        return len(self.folders) + (self.panels is not None)
-
-    def frame_seconds(self, method: int = 0) -> float:
-        """Rough seconds to write one frame of ``method`` (`frame_seconds`);
+    def frame_seconds(self, target: int = 0) -> float:
+        """Rough seconds to write one frame of ``target`` (`frame_seconds`);
         a compare frame costs what a PNG frame of as many pixels does (side by
         side, the panels' widths add up)."""
-        if method == PANELS:
-            return PNG_SECONDS * self.panels.width * self.panels.height / 512**2
-        size = self.renderers[0].size if self.renderers and self.renderers[0] else 512
-        return frame_seconds(self.formats, self.n_vertices, size)
+        t = self.targets[target]
+        if t.together:
+            return PNG_SECONDS * t.renderer.width * t.renderer.height / 512**2
+        size = getattr(t.renderer, "size", 512) if t.renderer is not None else 512
+        return frame_seconds(t.formats, self.n_vertices, size)
 
     def seconds(self) -> float:
         """Rough seconds to write everything of one animation frame."""
-        total = len(self.folders) * self.frame_seconds() if self.formats else 0.0
-        return total + (self.frame_seconds(PANELS) if self.panels is not None else 0.0)
+        return sum(self.frame_seconds(i) for i in range(len(self.targets)))
 
     def prepare(self) -> None:
         """Get the renderers ready to draw PNG frames (`render.FrameRenderer.prepare`)."""
-        if "png" in self.formats:
-            for renderer in self.renderers:
-                if renderer is not None:
-                    renderer.prepare()
-        if self.panels is not None:
-            self.panels.prepare()
+        for target in self.targets:
+            if "png" in target.formats and target.renderer is not None:
+                target.renderer.prepare()
 
-    def write(self, method: int, frames, positions: np.ndarray, segments: np.ndarray) -> int:
-        """Write frames ``frames`` (k,) of method ``method`` from positions
-        (k, n, 2) and bone segments (k, B, 2, 2); return k. The compare frames
-        (method `PANELS`) take positions (k, methods, n, 2)."""
-        if method == PANELS:
-            for frame, pos, seg in zip(frames, positions, segments, strict=True):
-                frame = int(frame)
-                data = self.panels.png(pos, seg, frame)
-                atomic_write(self.panel_folder / frame_name(frame, self.width, "png"), data)
-            return len(frames)
-        renderer, folder = self.renderers[method], self.folders[method]
+    def write(self, target: int, frames, positions: np.ndarray, segments: np.ndarray) -> int:
+        """Write frames ``frames`` (k,) of ``targets[target]`` from positions
+        (k, n, 2), or (k, m, n, 2) for the compare frames, and bone segments
+        (k, B, 2, 2); return k."""
+        t = self.targets[target]
         for frame, pos, seg in zip(frames, positions, segments, strict=True):
             frame = int(frame)
-            if "svg" in self.formats:
-                data = renderer.svg(pos, seg, frame=frame)
-                atomic_write(folder / frame_name(frame, self.width, "svg"), data)
-            if "png" in self.formats:
-                data = renderer.png(pos, seg, frame=frame)
-                atomic_write(folder / frame_name(frame, self.width, "png"), data)
-            if self.csv is not None:
-                atomic_write(folder / frame_name(frame, self.width, "csv"), self.csv.encode(pos))
+            for ext, encode in t.encoders:
+                data = encode(t, frame, pos, seg)
+                atomic_write(t.folder / frame_name(frame, self.width, ext), data)
         return len(frames)
 
 
@@ -236,9 +240,9 @@ def _init_worker(writer: FrameWriter) -> None:
         pass  # the same error comes back from the first frame, as a task's error
 
 
-def _work(method: int, frames, positions, segments):
+def _work(target: int, frames, positions, segments):
     try:
-        return _WRITER.write(method, frames, positions, segments), None
+        return _WRITER.write(target, frames, positions, segments), None
     except CcmError as exc:
         # Sent back as text: the parent raises it as its own OutputError.
         return 0, (str(exc.args[0]) if exc.args else str(exc), exc.file)
@@ -263,11 +267,11 @@ class RenderPool:
         self.jobs = jobs
         self.workers = max(1, jobs - 1)
         self.done = done
-        per_frame = writer.frame_seconds(0 if writer.formats else PANELS)
+        per_frame = writer.frame_seconds(0)
         self.task_frames = task_frames(TASK_SECONDS, per_frame)
         self.tail_frames = task_frames(TAIL_TASK_SECONDS, per_frame)
         self.pending: deque = deque()
-        # Batches submitted but not handed out yet: (method, frames, positions, segments).
+        # Batches submitted but not handed out yet: (target, frames, positions, segments).
         self.held: deque = deque()
         self.held_frames = 0
         self.pool = None
@@ -296,7 +300,7 @@ class RenderPool:
         self.pids = [p.pid for p in self.pool._pool]
         return self
 
-    def submit(self, method: int, frames, positions: np.ndarray, segments: np.ndarray) -> None:
+    def submit(self, target: int, frames, positions: np.ndarray, segments: np.ndarray) -> None:
         """Queue batches of `task_frames` frames to the workers; draw in the
         parent each batch that finds every worker's queue full.
 
@@ -309,7 +313,7 @@ class RenderPool:
         last ones of a 240-frame PNG run, ~1 s with two jobs).
         """
         if len(frames):
-            self.held.append((method, frames, positions, segments))
+            self.held.append((target, frames, positions, segments))
             self.held_frames += len(frames)
         while self.held_frames - self.task_frames >= self.hold:
             self._hand_out(*self._take(TASK_SECONDS))
@@ -324,25 +328,25 @@ class RenderPool:
     def _take(self, seconds: float):
         """The held frames of about ``seconds`` of drawing (at least one), all
         of one submitted batch."""
-        method, frames, positions, segments = self.held[0]
-        count = task_frames(seconds, self.writer.frame_seconds(method))
+        target, frames, positions, segments = self.held[0]
+        count = task_frames(seconds, self.writer.frame_seconds(target))
         if len(frames) <= count:
             self.held.popleft()
         else:
-            rest = (method, frames[count:], positions[count:], segments[count:])
+            rest = (target, frames[count:], positions[count:], segments[count:])
             self.held[0] = rest
         taken = min(count, len(frames))
         self.held_frames -= taken
-        return method, frames[:taken], positions[:taken], segments[:taken]
+        return target, frames[:taken], positions[:taken], segments[:taken]
 
-    def _hand_out(self, method: int, frames, positions, segments) -> None:
+    def _hand_out(self, target: int, frames, positions, segments) -> None:
         while self.pending and self.pending[0].ready():
             self._collect(self.pending.popleft())
         if len(self.pending) >= TASKS_PER_WORKER * self.workers:
-            self.done(self.writer.write(method, frames, positions, segments))
+            self.done(self.writer.write(target, frames, positions, segments))
             return
         args = (
-            method,
+            target,
             np.asarray(frames),
             np.ascontiguousarray(positions),
             np.ascontiguousarray(segments),
@@ -370,7 +374,7 @@ class RenderPool:
             return
         self.pool.terminate()
         self.pool.join()
-        remove_temporaries(self.writer.folders, self.pids)
+        remove_temporaries([t.folder for t in self.writer.targets], self.pids)
 
 
 def remove_temporaries(folders, pids) -> None:

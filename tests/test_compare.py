@@ -19,7 +19,7 @@ from PIL import Image
 
 from ccm_cli import pipeline
 from ccm_cli.cli import cli, main
-from ccm_cli.commands.compare import CSV_HEADER
+from ccm_cli.comparison import CSV_HEADER
 
 OUTLINE = [[0, 10], [50, 10], [100, 10], [150, 10], [200, 10],
            [200, -10], [150, -10], [100, -10], [50, -10], [0, -10]]  # fmt: skip

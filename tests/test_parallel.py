@@ -105,7 +105,8 @@ def test_pool_writes_every_submitted_frame_once(tmp_path, monkeypatch):
     folders = [tmp_path / "a", tmp_path / "b"]
     for folder in folders:
         folder.mkdir()
-    writer = parallel.FrameWriter([None, None], folders, parts, ("csv",), 5)
+    targets = [parallel.Target(folder, None, ("csv",)) for folder in folders]
+    writer = parallel.FrameWriter(targets, parts, 5)
     positions = np.random.default_rng(5).normal(size=(40, 4, 2))
     segments = np.zeros((40, 1, 2, 2))
     batches = [(0, 0, 7), (1, 0, 7), (0, 7, 7), (0, 7, 33), (1, 7, 9), (0, 33, 34)]

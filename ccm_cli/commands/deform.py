@@ -1,13 +1,13 @@
-"""`ccm deform RIG ANIM`: one method over an animation, frame by frame."""
+"""`ccm deform RIG ANIM`: one method over an animation, frame by frame; one
+call into `run.deform`."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
-from ccm_cli import pipeline, runner
-from ccm_cli.commands.options import check_size, run_options, start_manifest, warn
+from ccm_cli import run as runs
+from ccm_cli.commands.options import run_options, run_settings, warn
+from ccm_cli.commands.progress import Progress
 
 
 @click.command("deform")
@@ -28,40 +28,7 @@ def command(rig, anim, spec, out, fmt, frames, size, jobs, resume):
     label is the method spec with ':' as '_' and '=' as '-', and
     OUT/manifest.json listing every file with its sha256.
     """
-    specs = pipeline.parse_specs([spec])
-    formats_ = runner.parse_formats(fmt)
-    size = check_size(size)
-    job = runner.Job(rig, anim, specs, warn=warn)
-    frame_range = runner.parse_frames(frames, job.count)
-    out = Path(out)
-    runner.check_outputs_apart(out, [s.label for s in specs], [rig, anim])
-    show = runner.show_progress()
-    drawn = any(f in runner.DRAWN for f in formats_)
-    manifest, resuming = start_manifest(
-        out,
-        job,
-        command="deform",
-        frames=frame_range,
-        options={"formats": list(formats_), "size": size},
-        resume=resume,
-        warn=warn,
-    )
-    views, npys = runner.check_frames(job, out, formats_, frame_range, show=show, views=drawn)
-    files = runner.write_frames(
-        job,
-        out,
-        views,
-        formats_,
-        frame_range,
-        size=size,
-        show=show,
-        jobs=jobs,
-        resume=resuming,
-        npys=npys,
-        begin=manifest.begin,
-    )
-    manifest.finish(files, {npy.path: npy.sha256 for npy in npys})
-    start, stop = frame_range
-    click.echo(
-        f"ccm: wrote frames {start} to {stop - 1} of {spec} to {out / specs[0].label}", err=True
-    )
+    options = run_settings(out, fmt, frames, size, jobs, resume)
+    run = runs.deform(rig, anim, spec, options, warn=warn, progress=Progress())
+    start, stop = run.frames
+    click.echo(f"ccm: wrote frames {start} to {stop - 1} of {spec} to {run.folders[0]}", err=True)

@@ -1,14 +1,13 @@
-"""Options shared by the commands that run a job (`deform`, `compare`), and
-the manifest bookkeeping around their writing pass."""
+"""Options shared by the commands that run a job (`deform`, `compare`)."""
 
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import click
 
 from ccm_cli.errors import UsageError
-from ccm_cli.manifest import Manifest
 
 
 def warn(message: str) -> None:
@@ -62,15 +61,15 @@ def run_options(*, size_help: str):
     return decorate
 
 
-def start_manifest(out, job, *, command: str, frames, options: dict, resume: bool, warn):
-    """The run's manifest, not yet written (`Manifest.begin` marks the run
-    started once its checks have passed), and with ``resume`` whether OUT holds
-    the same run to resume (a different one is a usage error, found before any
-    frame is evaluated)."""
-    manifest = Manifest.for_job(out, job, command=command, frames=frames, options=options)
-    resuming = resume and manifest.resumable()
-    if resume and not resuming:
-        warn(
-            f"--resume: no earlier run in {str(out)!r} ({manifest.path.name}); writing every frame"
-        )
-    return manifest, resuming
+def run_settings(out, fmt, frames, size, jobs, resume):
+    """The run options as `run.Options`, the PNG size and formats checked."""
+    from ccm_cli import run
+
+    return run.Options(
+        out=Path(out),
+        formats=run.parse_formats(fmt),
+        frames=frames,
+        size=check_size(size),
+        jobs=jobs,
+        resume=resume,
+    )

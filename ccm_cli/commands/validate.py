@@ -6,8 +6,10 @@ import json
 
 import click
 
-from ccm_cli import formats, runner
+from ccm_cli import formats
+from ccm_cli import run as runs
 from ccm_cli.commands.options import warn
+from ccm_cli.commands.progress import Progress
 from ccm_cli.errors import InputError
 
 
@@ -28,7 +30,7 @@ def command(files, methods):
     deform` does before it writes (finite positions, each method's
     preconditions), and nothing is written.
     """
-    specs = runner.parse_methods(methods) if methods is not None else None
+    specs = runs.parse_methods(methods) if methods is not None else None
     problems = 0
     rig = rig_path = None
     for path in files:
@@ -51,8 +53,8 @@ def command(files, methods):
 def _deform(rig_path, rig, anim_path, specs) -> tuple[list, int | None]:
     """Evaluate every frame of the animation: ``(errors, frames checked)``."""
     try:
-        job = runner.Job(rig_path, anim_path, specs, warn=warn, loaded_rig=rig)
-        job.scan(show=runner.show_progress(), views=False)
+        job = runs.Job(rig_path, anim_path, specs, warn=warn, loaded_rig=rig)
+        job.scan((0, job.count), views=False, progress=Progress())
     except InputError as exc:
         return [exc], None
     return [], job.count
