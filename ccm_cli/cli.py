@@ -22,16 +22,37 @@ import numpy as np  # noqa: E402
 from ccm_cli import __version__  # noqa: E402
 from ccm_cli.errors import CcmError  # noqa: E402
 
-#: Command name -> the module defining it as ``command`` (or ``module:attr``),
-#: imported when the command runs, so that `ccm check` or `ccm validate` does
-#: not pay for matplotlib and the engine.
+#: Command name -> (the module defining it as ``command``, or ``module:attr``;
+#: its one-line help). A module is imported only when its command runs, so
+#: `ccm --help`, `ccm check` or `ccm validate` do not pay for matplotlib and
+#: the engine; the help lines are here for the same reason (a test keeps them
+#: equal to the commands' own).
 COMMANDS = {
-    "check": "ccm_cli.commands.check",
-    "compare": "ccm_cli.commands.compare",
-    "deform": "ccm_cli.commands.deform",
-    "import": "ccm_cli.commands.imports",
-    "schema": "ccm_cli.commands.validate:schema",
-    "validate": "ccm_cli.commands.validate",
+    "check": (
+        "ccm_cli.commands.check",
+        "Compare the output tree OUTPUT_DIR with the baseline tree BASELINE_DIR.",
+    ),
+    "compare": (
+        "ccm_cli.commands.compare",
+        "Compare deformation methods on RIG and ANIM, side by side, with metrics.",
+    ),
+    "deform": (
+        "ccm_cli.commands.deform",
+        "Deform RIG by the animation ANIM with one method and write its frames.",
+    ),
+    "import": (
+        "ccm_cli.commands.imports",
+        "Import a glTF skin (.gltf, .glb) or a Godot Skeleton2D scene (.tscn) as a ccm rig "
+        "and one animation file per animation.",
+    ),
+    "schema": (
+        "ccm_cli.commands.validate:schema",
+        "Print the JSON Schema of the rig or animation format.",
+    ),
+    "validate": (
+        "ccm_cli.commands.validate",
+        "Check rig and animation FILES, reporting every problem found.",
+    ),
 }
 
 
@@ -42,8 +63,14 @@ class _LazyGroup(click.Group):
     def get_command(self, ctx, name):
         if name not in COMMANDS:
             return None
-        module, _, attr = COMMANDS[name].partition(":")
+        module, _, attr = COMMANDS[name][0].partition(":")
         return getattr(importlib.import_module(module), attr or "command")
+
+    def format_commands(self, ctx, formatter):
+        # The table's help lines: listing the commands imports none of them.
+        rows = [(name, COMMANDS[name][1]) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
 
 
 @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -12,9 +12,8 @@ import math
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
-from ccm_cli import metrics, panels
+from ccm_cli import metrics
 from ccm_cli.errors import OutputError
 from ccm_cli.files import atomic_write
 from ccm_cli.output import frame_name, frame_width
@@ -53,6 +52,8 @@ class CompareOutputs:
     def start(self, run):
         """Called by the run once its frames have passed: returns the
         renderer of the compare frames (drawn by the run, in its workers)."""
+        from ccm_cli import panels  # matplotlib: only once the frames have passed
+
         job = run.job
         self.job = job
         self.out = run.out
@@ -104,6 +105,8 @@ class CompareOutputs:
                 )
         atomic_write(self.out / "metrics.csv", "".join(rows).encode())
         series = [{**v, "simple": v["simple"].astype(np.float64)} for v in joined]
+        from ccm_cli import panels
+
         atomic_write(self.out / "metrics.png", panels.metrics_png(frames, self.labels, series))
         self.files += [self.out / "metrics.csv", self.out / "metrics.png"]
         self.summaries = [
@@ -115,6 +118,10 @@ class CompareOutputs:
     def _write_gif(self, frames: np.ndarray) -> None:
         """``OUT/compare.gif`` from the compare frames written, read back in
         order: the workers drew them in any order, and a GIF is a stream."""
+        from PIL import Image
+
+        from ccm_cli import panels
+
         gif = panels.GifWriter(
             self.out / "compare.gif",
             self.renderer.width,
