@@ -9,12 +9,15 @@ import os
 import signal
 import sys
 
-# One BLAS thread unless the user asks for more, set before numpy loads
-# OpenBLAS: the engine's products are small and many, and on a shared 2-core
-# machine OpenBLAS's threads stall one another (a product taking 8 ms instead
-# of 3, an LBS pass 4 M instead of 160 M vertex-frames/s); the render workers
-# are the parallelism. See docs/performance.md.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# One BLAS thread, whatever the environment says, set before numpy loads
+# OpenBLAS: the number of threads changes the order of a product's sums and so
+# the last bits of the outputs (43 files of the samples differed with 2), and
+# ccm promises the same bytes for the same inputs. The engine's products are
+# small and many anyway, and on a shared 2-core machine BLAS threads stall one
+# another (an LBS pass 4 M instead of 160 M vertex-frames/s); the render
+# workers are the parallelism. See docs/performance.md.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
 
 import click  # noqa: E402
 import numpy as np  # noqa: E402
@@ -97,7 +100,24 @@ def _interrupted() -> None:
     sys.exit(130)
 
 
-def main(argv=None) -> None:
+def entry() -> None:
+    """The ``ccm`` console script: `main`, and after it, while the interpreter
+    shuts down (pools joined, files closed), a Ctrl-C still ends the process
+    with one line and status 130 instead of a traceback."""
+    try:
+        main(restore_sigint=False)
+    finally:
+        signal.signal(signal.SIGINT, _exit_interrupted)
+
+
+def _exit_interrupted(signum, frame):
+    try:
+        _interrupted()
+    finally:
+        os._exit(130)
+
+
+def main(argv=None, *, restore_sigint: bool = True) -> None:
     """Entry point: run the CLI, turning errors into exit statuses
     (0 ok, 1 differences found by `check`, 2 bad input/usage/I-O, 130 interrupted)."""
     try:
@@ -126,10 +146,10 @@ def main(argv=None) -> None:
         click.echo(f"ccm: {exc.filename or ''}: {exc.strerror or exc}", err=True)
         sys.exit(2)
     finally:
-        if previous is not None:
+        if previous is not None and restore_sigint:
             signal.signal(signal.SIGINT, previous)
     sys.exit(status if isinstance(status, int) else 0)
 
 
 if __name__ == "__main__":
-    main()
+    entry()

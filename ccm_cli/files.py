@@ -231,3 +231,82 @@ def describe_mode(mode: int) -> str:
     if stat.S_ISLNK(mode):
         return "a symlink"
     return "not a regular file"
+
+
+def is_regular(path) -> bool:
+    """Whether ``path`` is a regular file itself (not a symlink, FIFO, device...)."""
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+def sha256(path) -> str:
+    """The sha256 of the regular file ``path``, read in blocks (a FIFO or
+    device is an `OutputError`: ccm hashes only files it wrote or kept)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    try:
+        fd = os.open(path, os.O_RDONLY | _NONBLOCK | _NOFOLLOW | _CLOEXEC)
+    except OSError as exc:
+        raise OutputError(f"cannot read back: {_reason(exc)}", file=str(path)) from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise OutputError(
+                f"is {describe_mode(info.st_mode)}; expected a file ccm wrote", file=str(path)
+            )
+        os.set_blocking(fd, True)
+        with os.fdopen(fd, "rb", closefd=False) as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    finally:
+        os.close(fd)
+    return digest.hexdigest()
+
+
+class FolderLock:
+    """An exclusive lock on an output folder (``flock`` on the folder itself,
+    so nothing is left in it), held while a run writes there: a second run
+    into the same folder is refused at once instead of mixing its files in.
+
+    Use as a context manager; `acquire` may be called again (it is idempotent)
+    once the folder exists.
+    """
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.fd = None
+
+    def acquire(self) -> None:
+        if self.fd is not None:
+            return
+        import fcntl
+
+        make_folder(self.folder)
+        fd = open_folder(self.folder)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            from ccm_cli.errors import UsageError
+
+            raise UsageError(
+                f"output folder {str(self.folder)!r} is in use by another ccm run; "
+                "expected one run per folder (wait for it, or choose another -o)"
+            ) from None
+        self.fd = fd
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # closing the descriptor releases the lock
+            self.fd = None
+
+    def __enter__(self) -> FolderLock:
+        if self.folder.is_dir():
+            self.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()

@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import re
+from dataclasses import dataclass
 from pathlib import Path
 
-from ccm_cli import __version__
+from ccm_cli import __version__, files
 from ccm_cli.errors import UsageError
 from ccm_cli.files import atomic_write
 
@@ -24,11 +27,66 @@ FORMAT = "ccm-manifest"
 
 
 def sha256(path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+    """The sha256 of an input file (regular files only, size-limited)."""
+    from ccm_cli import limits
+
+    data = files.read_regular(path, limit=int(limits.FILE_MB.value() * 1e6))
+    return hashlib.sha256(data).hexdigest()
+
+
+#: Names of manifests in an output folder.
+MANIFEST_NAME = re.compile(r"manifest(_\d+-\d+)?\.json")
+
+
+def read(path) -> dict | None:
+    """The manifest at ``path``, or None if there is none; a file there that
+    is not a ccm manifest is a `UsageError` naming it."""
+    if not os.path.lexists(path):
+        return None
+    try:
+        raw = files.read_regular(path, limit=MAX_BYTES, error=UsageError, follow=False)
+        data = json.loads(raw)
+    except ValueError as exc:
+        raise UsageError(f"{str(path)!r}: not a ccm manifest ({exc})") from None
+    if not (
+        isinstance(data, dict)
+        and data.get("format") == FORMAT
+        and isinstance(data.get("run"), dict)
+        and isinstance(data.get("files", {}), dict)
+    ):
+        raise UsageError(f"{str(path)!r}: not a ccm manifest (expected a {FORMAT} object)")
+    return data
+
+
+#: Largest manifest read back (a run's listing of a million frames is ~100 MB).
+MAX_BYTES = 256 << 20
+
+
+def differences(old: dict, new: dict) -> list[str]:
+    """What makes run ``new`` another run than ``old`` (their ``run`` dicts),
+    frame ranges aside: ``command deform, not compare``..."""
+    out = []
+    for key in sorted(set(old) | set(new) - {"frames"}):
+        if key == "frames" or old.get(key) == new.get(key):
+            continue
+        if key == "inputs":
+            for which in ("rig", "anim"):
+                a, b = (old.get("inputs") or {}).get(which), new["inputs"].get(which)
+                if a != b:
+                    name = (a or {}).get("name", "?") if isinstance(a, dict) else "?"
+                    same = isinstance(a, dict) and name == b["name"]
+                    out.append(
+                        f"{which} {b['name']} (changed since)"
+                        if same
+                        else f"{which} {b['name']}, not {name}"
+                    )
+            continue
+        out.append(f"{key} {_show(new.get(key))}, not {_show(old.get(key))}")
+    return out
+
+
+def _show(value) -> str:
+    return json.dumps(value) if not isinstance(value, str) else value
 
 
 def manifest_name(frames: tuple[int, int], count: int, width: int) -> str:
@@ -36,6 +94,22 @@ def manifest_name(frames: tuple[int, int], count: int, width: int) -> str:
     if (start, stop) == (0, count):
         return "manifest.json"
     return f"manifest_{start:0{width}d}-{stop:0{width}d}.json"
+
+
+@dataclass(frozen=True)
+class Other:
+    """Another run's manifest in the output folder.
+
+    Attributes
+    ----------
+    path : Path
+    manifest : dict, as read
+    differences : list of str, what differs (`differences`)
+    """
+
+    path: Path
+    manifest: dict
+    differences: list
 
 
 class Manifest:
@@ -70,15 +144,50 @@ class Manifest:
         }
         return cls(out, manifest_name(frames, job.count, frame_width(job.count)), run)
 
+    def others(self) -> list[Other]:
+        """The manifests in OUT of runs other than this one, frame ranges aside."""
+        found = []
+        try:
+            names = sorted(os.listdir(self.out))
+        except OSError:
+            return found
+        for name in names:
+            if not MANIFEST_NAME.fullmatch(name):
+                continue
+            data = read(self.out / name)
+            diff = differences(data["run"], self.run)
+            if diff:
+                found.append(Other(self.out / name, data, diff))
+        return found
+
+    def remove(self, others) -> list[str]:
+        """Delete exactly the files the ``others``' manifests list (and those
+        manifests), nothing else: only regular files inside OUT. Returns the
+        paths deleted, relative to OUT."""
+        removed = []
+        root = self.out.resolve()
+        for other in others:
+            for rel in other.manifest.get("files", {}):
+                target = self.out / rel
+                if ".." in Path(rel).parts or Path(rel).is_absolute():
+                    continue
+                try:
+                    inside = target.parent.resolve().is_relative_to(root)
+                except OSError:
+                    inside = False
+                if inside and files.is_regular(target):
+                    target.unlink()
+                    removed.append(rel)
+            other.path.unlink(missing_ok=True)
+            removed.append(other.path.name)
+        return removed
+
     def resumable(self) -> bool:
         """Whether OUT holds an earlier run that this one may resume: its
         manifest names the same inputs and options. Refuses a different run."""
-        try:
-            earlier = json.loads(self.path.read_text())
-        except FileNotFoundError:
+        earlier = read(self.path)
+        if earlier is None:
             return False
-        except (OSError, ValueError) as exc:
-            raise UsageError(f"--resume: cannot read {str(self.path)!r}: {exc}") from exc
         if earlier.get("run") != self.run:
             raise UsageError(
                 f"--resume: {str(self.path)!r} describes another run (its inputs, methods or "
@@ -90,17 +199,17 @@ class Manifest:
         """Mark the run as started (and incomplete)."""
         self._write({"format": FORMAT, "run": self.run, "complete": False, "files": {}})
 
-    def finish(self, files, known=None) -> None:
+    def finish(self, written, known=None) -> None:
         """Record every file of the run, with its sha256 (from ``known``, a
         ``{path: sha256}`` of the files hashed as they were written, or read
         back from the file)."""
         known = {Path(p): h for p, h in (known or {}).items() if h}
         listed = {}
-        for path in sorted({Path(p) for p in files}):
-            listed[path.relative_to(self.out).as_posix()] = known.get(path) or sha256(path)
+        for path in sorted({Path(p) for p in written}):
+            listed[path.relative_to(self.out).as_posix()] = known.get(path) or files.sha256(path)
         self._write({"format": FORMAT, "run": self.run, "complete": True, "files": listed})
 
     def _write(self, data: dict) -> None:
-        self.out.mkdir(parents=True, exist_ok=True)
+        files.make_folder(self.out)
         text = json.dumps(data, indent=1, sort_keys=True) + "\n"
         atomic_write(self.path, text.encode())

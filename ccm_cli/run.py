@@ -94,6 +94,7 @@ class Options:
     size : PNG size, longer side in pixels
     jobs : worker processes drawing frames (None: one per core)
     resume : keep the frames an interrupted run of the same inputs wrote
+    overwrite : replace another run's files in ``out`` (those its manifest lists)
     """
 
     out: Path
@@ -102,6 +103,7 @@ class Options:
     size: int = 512
     jobs: int | None = None
     resume: bool = False
+    overwrite: bool = False
 
 
 class Progress:
@@ -276,19 +278,34 @@ class Run:
                 f"--resume: no earlier run in {str(self.out)!r} ({self.manifest.path.name}); "
                 "writing every frame"
             )
+        # One run per folder: another run's files are replaced when asked,
+        # never mixed in with this one's.
+        self.replaced = self.manifest.others()
+        if self.replaced and not options.overwrite:
+            other = self.replaced[0]
+            raise UsageError(
+                f"output folder {str(self.out)!r} holds another run ({other.path.name}: "
+                + "; ".join(other.differences)
+                + "); use --overwrite to replace its files, or choose another -o"
+            )
+        self.jobs = self._jobs()
+        self.lock = files.FolderLock(self.out)
         #: filled by `execute`: view boxes, npy writers, files written
         self.views = None
         self.npys: list[NpyWriter] = []
         self.files: list[Path] = []
 
     def execute(self) -> list[Path]:
-        """Check every frame, then write; returns every file written or kept."""
-        self.views = self._check()
-        panels = self.extras.start(self) if self.extras is not None else None
-        self.files = self._write(panels)
-        if self.extras is not None:
-            self.files += self.extras.finish()
-        self.manifest.finish(self.files, {npy.path: npy.sha256 for npy in self.npys})
+        """Check every frame, then write; returns every file written or kept.
+        The output folder is locked throughout (from its creation, if the run
+        makes it)."""
+        with self.lock:
+            self.views = self._check()
+            panels = self.extras.start(self) if self.extras is not None else None
+            self.files = self._write(panels)
+            if self.extras is not None:
+                self.files += self.extras.finish()
+            self.manifest.finish(self.files, {npy.path: npy.sha256 for npy in self.npys})
         return self.files
 
     # -- pass one --------------------------------------------------------------------
@@ -300,6 +317,8 @@ class Run:
         made: list[Path] = []
         try:
             if "npy" in self.formats:
+                files.make_folder(self.out, made)
+                self.lock.acquire()
                 name = npy_name(self.frames, self.job.count)
                 for folder in self.folders:
                     files.make_folder(folder, made)
@@ -335,6 +354,9 @@ class Run:
             for ext in t.formats
         ]
         folders = [t.folder for t in targets]
+        self.lock.acquire()
+        if self.replaced:
+            self.manifest.remove(self.replaced)
         try:
             for folder in folders:
                 files.make_folder(folder)
@@ -390,7 +412,7 @@ class Run:
         start, stop = self.frames
         writer = parallel.FrameWriter(targets, self.job.rig.parts, self.width)
         count = stop - start
-        jobs = self.jobs()
+        jobs = self.jobs
         pooled = (
             bool(targets)
             and jobs > 1
@@ -414,12 +436,19 @@ class Run:
                 skipped = lambda k: done(k * per_frame)  # noqa: E731
                 self._evaluate_and_write(targets, pool.submit, None, skipped)
 
-    def jobs(self) -> int:
-        """Worker processes: ``--jobs``, or one per core."""
+    def _jobs(self) -> int:
+        """Worker processes: ``--jobs``, or one per core; never more than the
+        cores (more only add processes that wait for each other)."""
         from ccm_cli import parallel
 
+        cores = parallel.default_jobs()
         jobs = self.options.jobs
-        return parallel.default_jobs() if jobs is None else max(1, int(jobs))
+        if jobs is None:
+            return cores
+        if jobs > cores:
+            self.warn(f"--jobs {jobs}: this machine has {cores} cores; using {cores}")
+            return cores
+        return max(1, int(jobs))
 
     def _evaluate_and_write(self, targets, write, advance, skipped) -> None:
         """Evaluate the chunks of the frame range and hand each target's kept
@@ -456,7 +485,7 @@ class Run:
     def _written(self, frame: int, targets) -> bool:
         """Whether every file of ``frame`` exists already."""
         return all(
-            (t.folder / frame_name(frame, self.width, frameformats.FORMATS[f].ext)).exists()
+            files.is_regular(t.folder / frame_name(frame, self.width, frameformats.FORMATS[f].ext))
             for t in targets
             for f in t.formats
         )

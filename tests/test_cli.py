@@ -82,8 +82,12 @@ def test_deform_spec_labels_frames_and_npy(strip_files, tmp_path):
     shard = np.load(folder / "vertices_00003-00007.npy")
     assert shard.shape == (4, 18, 2) and shard.dtype == np.float64
     assert np.array_equal(shard[1], read_csv(folder / "frame_00004.csv"))
-    # The full run's array holds the shard's frames, bit for bit.
-    status, _, _ = run(args + ["--format", "npy"])
+    # The full run's array holds the shard's frames, bit for bit. It is
+    # another run (other formats): it replaces the shard's files.
+    status, _, err = run(args + ["--format", "npy"])
+    assert status == 2 and "holds another run" in err and "formats" in err
+    status, _, _ = run(args + ["--format", "npy", "--overwrite"])
+    assert not (folder / "frame_00004.csv").exists()
     full = np.load(folder / "vertices.npy")
     assert full.shape == (11, 18, 2) and np.array_equal(full[3:7], shard)
 
@@ -380,8 +384,8 @@ def test_a_shard_manifest_is_an_output_too(tmp_path):
     assert rig.read_bytes() == before
 
 
-@pytest.mark.parametrize("preset, expected", [(None, "1"), ("2", "2")])
-def test_blas_runs_one_thread_unless_the_user_sets_it(preset, expected):
+@pytest.mark.parametrize("preset, expected", [(None, "1"), ("2", "1")])
+def test_blas_runs_one_thread_whatever_the_environment_says(preset, expected):
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
     if preset is not None:
         env["OPENBLAS_NUM_THREADS"] = preset

@@ -17,8 +17,8 @@ try:
     main({args!r})
 except SystemExit:
     pass
-print("loaded:" + ",".join(sorted(m for m in ("matplotlib", "PIL", "ccm_cli.pipeline", "ccm_cli.panels")
-                      if m in sys.modules)))
+WATCHED = ("matplotlib", "PIL", "ccm_cli.pipeline", "ccm_cli.panels")
+print("loaded:" + ",".join(sorted(m for m in WATCHED if m in sys.modules)))
 """
 
 

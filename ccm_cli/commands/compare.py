@@ -25,7 +25,7 @@ from ccm_cli.commands.progress import Progress
     "--overlay", is_flag=True, help="Draw every method's outline on one panel, one colour each."
 )
 @click.option("--gif", is_flag=True, help="Also write OUT/compare.gif of the compare frames.")
-def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, gif):
+def command(rig, anim, methods, out, fmt, frames, size, jobs, overwrite, resume, overlay, gif):
     """Compare deformation methods on RIG and ANIM, side by side, with metrics.
 
     Writes each spec's frames as `ccm deform` does (OUT/<label>/), the methods
@@ -34,7 +34,7 @@ def command(rig, anim, methods, out, fmt, frames, size, jobs, resume, overlay, g
     per frame and method), OUT/metrics.png, and with --gif OUT/compare.gif of
     the frames written. Prints a summary per method at the end.
     """
-    options = run_settings(out, fmt, frames, size, jobs, resume)
+    options = run_settings(out, fmt, frames, size, jobs, resume, overwrite)
     run = comparison.compare(
         rig, anim, methods, options, overlay=overlay, gif=gif, warn=warn, progress=Progress()
     )

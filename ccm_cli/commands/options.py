@@ -22,7 +22,7 @@ def check_size(size: int) -> int:
 
 
 def run_options(*, size_help: str):
-    """-o/--out, --format, --frames, --size, --jobs and --resume."""
+    """-o/--out, --format, --frames, --size, --jobs, --overwrite and --resume."""
 
     def decorate(command):
         options = [
@@ -50,6 +50,12 @@ def run_options(*, size_help: str):
                 help="Worker processes drawing SVG/PNG/CSV frames [default: the number of cores].",
             ),
             click.option(
+                "--overwrite",
+                is_flag=True,
+                help="Replace the files of another run in OUT (those its manifest lists) "
+                "instead of refusing to mix two runs in one folder.",
+            ),
+            click.option(
                 "--resume",
                 is_flag=True,
                 help="Keep the frames an interrupted run of the same inputs and options "
@@ -61,7 +67,7 @@ def run_options(*, size_help: str):
     return decorate
 
 
-def run_settings(out, fmt, frames, size, jobs, resume):
+def run_settings(out, fmt, frames, size, jobs, resume, overwrite):
     """The run options as `run.Options`, the PNG size and formats checked."""
     from ccm_cli import run
 
@@ -72,4 +78,5 @@ def run_settings(out, fmt, frames, size, jobs, resume):
         size=check_size(size),
         jobs=jobs,
         resume=resume,
+        overwrite=overwrite,
     )
