@@ -484,7 +484,7 @@ def test_anim_shape():
 )
 def test_curve_gives_one_message(curve, message):
     data = anim_with(lambda d: d["tracks"]["lower"]["rotation"][1].update(curve=curve))
-    errors = formats._anim(data, "anim.json", None)[1]
+    errors = formats.load._anim(data, "anim.json", None)[1]
     assert len(errors) == 1  # not one per branch of the union
     assert errors[0].path == "tracks.lower.rotation[1].curve"
     assert message in str(errors[0])
@@ -575,7 +575,7 @@ def test_cycles_name_their_bones():
             {"name": "tail", "parent": "c"},
         ]
 
-    errors = formats._rig(rig_with(longer), "rig.json")[1]
+    errors = formats.load._rig(rig_with(longer), "rig.json")[1]
     assert [str(e) for e in errors] == [
         "rig.json: bones[2].parent: parents form a cycle: a -> c -> b -> a"
     ]
