@@ -180,13 +180,23 @@ def remove_temporaries(folder, pids=None) -> None:
 # -- reading -------------------------------------------------------------------
 
 
-def read_regular(path, *, limit: int | None = None, error=InputError, follow: bool = True) -> bytes:
+def read_regular(
+    path,
+    *,
+    limit: int | None = None,
+    error=InputError,
+    follow: bool = True,
+    advice: str | None = None,
+) -> bytes:
     """The bytes of the regular file ``path``.
 
-    A FIFO, device or socket is an ``error`` naming the file (it is opened
-    without blocking and never read); so is a file over ``limit`` bytes,
-    refused before it is read. With ``follow=False`` a symlink is refused too.
+    A FIFO, device, socket or folder is an ``error`` naming the file (it is
+    opened without blocking and never read); so is a file over ``limit``
+    bytes, refused before it is read, whose message ends with ``advice`` when
+    given (how to raise the limit). With ``follow=False`` a symlink is refused
+    too.
     """
+    hint = f"; {advice}" if advice else ""
     file = os.fsdecode(path)
     flags = os.O_RDONLY | _NONBLOCK | _CLOEXEC | (0 if follow else _NOFOLLOW)
     try:
@@ -198,10 +208,11 @@ def read_regular(path, *, limit: int | None = None, error=InputError, follow: bo
     try:
         info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
-            raise error(f"is {describe_mode(info.st_mode)}; expected a regular file", file=file)
+            kind = describe_mode(info.st_mode)
+            raise error(f"cannot read {kind}; expected a regular file", file=file)
         if limit is not None and info.st_size > limit:
             raise error(
-                f"file of {info.st_size / 1e6:.4g} MB, over the limit of {limit / 1e6:g} MB",
+                f"file of {info.st_size / 1e6:.4g} MB, over the limit of {limit / 1e6:g} MB{hint}",
                 file=file,
             )
         os.set_blocking(fd, True)
@@ -212,7 +223,7 @@ def read_regular(path, *, limit: int | None = None, error=InputError, follow: bo
     finally:
         os.close(fd)
     if limit is not None and len(data) > limit:
-        raise error(f"file grew past the limit of {limit / 1e6:g} MB while read", file=file)
+        raise error(f"file grew past the limit of {limit / 1e6:g} MB while read{hint}", file=file)
     return data
 
 

@@ -63,7 +63,12 @@ class Limit:
         """
         what = shown if shown is not None else f"{_show(amount)} {self.unit}".rstrip()
         unit = f" {self.unit}" if self.unit in _UNIT_AFTER_LIMIT else ""
-        return f"{what}, over the limit of {_show(self.value())}{unit}; set {self.env} to raise it"
+        return f"{what}, over the limit of {_show(self.value())}{unit}; {self.advice}"
+
+    @property
+    def advice(self) -> str:
+        """``set CCM_MAX_FRAMES to raise it``: how a refusal ends."""
+        return f"set {self.env} to raise it"
 
 
 _UNIT_AFTER_LIMIT = ("MB",)

@@ -10,10 +10,8 @@ and the environment variable that raises it (`ccm_cli.limits`).
 
 from __future__ import annotations
 
-import json
 import os
 import re
-import threading
 
 import numpy as np
 import pytest
@@ -380,24 +378,16 @@ def test_a_file_over_the_size_limit_is_refused_without_reading_it(tmp_path):
     )
 
 
-def test_the_file_size_limit_applies_to_pipes(tmp_path, monkeypatch):
-    monkeypatch.setenv("CCM_MAX_FILE_MB", "0.001")
+def test_a_pipe_is_refused_without_waiting_for_a_writer(tmp_path):
+    """A FIFO (or a device) is never read: no hang when nothing writes to it,
+    no unbounded read when something does."""
     fifo = tmp_path / "rig.fifo"
     os.mkfifo(fifo)
-    data = json.dumps(strip_rig()).encode()
-
-    def feed():
-        with open(fifo, "wb") as fh:
-            try:
-                fh.write(data)
-            except BrokenPipeError:
-                pass
-
-    writer = threading.Thread(target=feed, daemon=True)
-    writer.start()
-    with pytest.raises(RigError, match="file of more than 0.001 MB, over the limit of 0.001 MB"):
+    with pytest.raises(RigError) as info:
         formats.load_rig(fifo)
-    writer.join(5)
+    assert str(info.value) == f"{fifo}: cannot read a FIFO; expected a regular file"
+    status, _, err = run(["validate", str(fifo)])
+    assert status == 2 and "cannot read a FIFO" in err and err.count("\n") == 1
 
 
 def test_a_small_file_limit_refuses_the_sample(tmp_path, monkeypatch, strip_files):

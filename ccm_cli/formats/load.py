@@ -29,7 +29,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from ccm_cli import limits
+from ccm_cli import files, limits
 from ccm_cli.errors import AnimError, InputError, RigError, json_path
 from ccm_cli.formats.models import (
     ANIM_FORMAT,
@@ -122,16 +122,11 @@ def _read_json(path, error: type[InputError]) -> tuple[Any, list[InputError]]:
     file = _file_name(path)
     max_bytes = int(limits.FILE_MB.value() * 1e6)
     try:
-        with open(path, "rb") as fh:
-            size = os.fstat(fh.fileno()).st_size
-            # Refuse before reading; read one byte more than allowed for pipes,
-            # whose size fstat does not know.
-            raw = fh.read(max_bytes + 1) if size <= max_bytes else b""
-    except OSError as exc:
-        return None, [error(f"cannot read file: {exc.strerror or exc}", file=file)]
-    if size > max_bytes or len(raw) > max_bytes:
-        got = f"{size / 1e6:.4g} MB" if size > max_bytes else f"more than {max_bytes / 1e6:g} MB"
-        return None, [error("file of " + limits.FILE_MB.message(None, shown=got), file=file)]
+        # A regular file only, its size checked before a byte is read: a FIFO
+        # or a device would hang a render-farm job or fill its memory.
+        raw = files.read_regular(path, limit=max_bytes, error=error, advice=limits.FILE_MB.advice)
+    except InputError as exc:
+        return None, [exc]
     if raw.startswith(codecs.BOM_UTF8):
         raw = raw[len(codecs.BOM_UTF8) :]
     try:
