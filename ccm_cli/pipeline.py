@@ -1,5 +1,5 @@
-"""From files to positions: method specs, animation sampling and chunked
-evaluation over frames.
+"""From files to positions: animation sampling and chunked evaluation over
+frames (method specs are `ccm_cli.methods.specs`, re-exported here).
 
 Frames are evaluated in chunks whose bounds are multiples of a chunk size fixed
 by the rig alone, so every frame is computed by the same operations on the same
@@ -15,11 +15,12 @@ from functools import cached_property
 
 import numpy as np
 
-from ccm_cli import formats, splines, tol
-from ccm_cli.errors import InputError, UsageError
+from ccm_cli import formats, tol
+from ccm_cli.errors import InputError
 from ccm_cli.keyframes import Channel, sample_channels
-from ccm_cli.methods import REGISTRY, SETTING_TYPES, Chunk, Method
+from ccm_cli.methods import Chunk
 from ccm_cli.methods.lbs import Skinning
+from ccm_cli.methods.specs import MethodSpec, parse_spec, parse_specs  # noqa: F401 (re-exported)
 from ccm_cli.model import RigData
 from ccm_cli.skeleton import Poses
 
@@ -30,108 +31,6 @@ MAX_CHUNK_FRAMES = 256
 #: in time (each frame's bits are its own), and its Python overhead per call
 #: dominates at small chunks, so poses are sampled for many chunks at once.
 POSE_BLOCK_FRAMES = 4096
-
-_CHOICES = {
-    "parameterization": tuple(splines.ALPHA),
-    "free_parameter": ("bind", "lbs"),
-}
-
-
-# -- method specs -----------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class MethodSpec:
-    """``ccm:tension=0.5`` parsed: the method, its overrides and output label."""
-
-    text: str
-    name: str
-    overrides: dict
-
-    @property
-    def label(self) -> str:
-        return self.text.replace(":", "_").replace("=", "-")
-
-    def settings(self, rig: RigData) -> dict:
-        return {**rig.settings, **self.overrides}
-
-    def build(self, rig: RigData) -> Method:
-        return REGISTRY[self.name](rig, self.settings(rig))
-
-
-def parse_spec(text: str) -> MethodSpec:
-    """Parse one method spec (SPEC §5); `UsageError` when it makes no sense."""
-    name, *items = text.strip().split(":")
-    if name not in REGISTRY:
-        raise UsageError(
-            f"method spec {text!r}: unknown method {name!r}; expected one of "
-            + ", ".join(sorted(REGISTRY))
-        )
-    applies = REGISTRY[name].settings_keys
-    overrides = {}
-    for item in items:
-        key, eq, value = item.partition("=")
-        if not eq:
-            raise UsageError(f"method spec {text!r}: expected setting=value, got {item!r}")
-        if key not in SETTING_TYPES:
-            raise UsageError(
-                f"method spec {text!r}: unknown setting {key!r}; expected one of "
-                + ", ".join(SETTING_TYPES)
-            )
-        if key not in applies:
-            raise UsageError(
-                f"method spec {text!r}: setting {key!r} does not apply to {name}"
-                + (f"; it takes {', '.join(applies)}" if applies else "; it takes no settings")
-            )
-        if key in overrides:
-            raise UsageError(f"method spec {text!r}: setting {key!r} given twice")
-        overrides[key] = _setting_value(text, key, value)
-    return MethodSpec(text.strip(), name, overrides)
-
-
-def _setting_value(text: str, key: str, value: str):
-    kind = SETTING_TYPES[key]
-    bad = f"method spec {text!r}: {key}={value!r}: expected "
-    if kind is bool:
-        if value not in ("true", "false"):
-            raise UsageError(bad + "true or false")
-        return value == "true"
-    if kind is str:
-        if value not in _CHOICES[key]:
-            raise UsageError(bad + " or ".join(_CHOICES[key]))
-        return value
-    if key == "rbf_width" and value in ("null", "none"):
-        return None
-    try:
-        number = float(value)
-    except ValueError:
-        raise UsageError(bad + "a number") from None
-    if not math.isfinite(number):
-        raise UsageError(bad + "a finite number")
-    if key == "tension" and not -1 <= number <= 1:
-        raise UsageError(bad + "a tension in [-1, 1]")
-    if key == "rbf_width" and not number > 0:
-        raise UsageError(bad + "a width > 0")
-    if key == "rbf_regularization" and not number >= 0:
-        raise UsageError(bad + "a regularization >= 0")
-    return number
-
-
-def parse_specs(texts) -> list[MethodSpec]:
-    """Parse several specs, refusing two with the same label."""
-    specs, labels = [], {}
-    for text in texts:
-        spec = parse_spec(text)
-        if spec.label in labels:
-            raise UsageError(
-                f"method specs {labels[spec.label]!r} and {spec.text!r} both write "
-                f"folder {spec.label!r}; expected distinct specs"
-            )
-        labels[spec.label] = spec.text
-        specs.append(spec)
-    if not specs:
-        raise UsageError("expected at least one method spec")
-    return specs
 
 
 # -- animation --------------------------------------------------------------

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -135,6 +136,14 @@ Bezier = tuple[Unit, Number, Unit, Number]
 Curve = Annotated[Literal["linear", "step"] | Bezier, BeforeValidator(_curve)]
 
 
+@dataclass(frozen=True)
+class Noun:
+    """What a message calls a field's value (``a tension``), as metadata of
+    its annotation; pydantic and the JSON Schema ignore it."""
+
+    text: str
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_default=False)
 
@@ -226,10 +235,15 @@ class Sample(_Model):
         return {int(key): value for key, value in self.positions.items()}
 
 
+# The one place a setting's type, choices, range and default are written: a rig
+# file is validated by this model, and so is a command-line override
+# (`ccm_cli.methods.specs`), whose refusal words the field's constraints and
+# `Noun`. A new setting is a field here and a name in its method's
+# `settings_keys`. (A comment, not the docstring: that is the schema's text.)
 class Settings(_Model):
     """Method settings; `ccm deform --method ccm:tension=0.5` overrides them per run."""
 
-    tension: Number = Field(
+    tension: Annotated[Number, Noun("a tension")] = Field(
         -0.5, ge=-1, le=1, description="Cardinal spline tension q (CCM); q < 0 is rounder."
     )
     parameterization: Literal["chord", "centripetal", "uniform"] = Field(
@@ -243,13 +257,13 @@ class Settings(_Model):
     detail: Flag = Field(
         True, description="Keep each free vertex's bind offset from the bind-pose spline."
     )
-    rbf_width: Number | None = Field(
+    rbf_width: Annotated[Number | None, Noun("a width")] = Field(
         None,
         gt=0,
         description="Gaussian RBF width σ in pose space; null: the mean distance to the "
         "nearest other sample pose.",
     )
-    rbf_regularization: NonNegative = Field(
+    rbf_regularization: Annotated[NonNegative, Noun("a regularization")] = Field(
         0.0, description="Ridge λ on the sample poses (never the rest pose)."
     )
 

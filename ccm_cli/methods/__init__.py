@@ -15,16 +15,6 @@ from ccm_cli import transforms
 from ccm_cli.model import RigData
 from ccm_cli.skeleton import Poses
 
-#: Setting name -> the type its value parses to on the command line.
-SETTING_TYPES = {
-    "tension": float,
-    "parameterization": str,
-    "free_parameter": str,
-    "detail": bool,
-    "rbf_width": float,
-    "rbf_regularization": float,
-}
-
 
 class Chunk:
     """A batch of frames: their poses, world matrices and the skinning
@@ -60,7 +50,8 @@ class Method:
 
     #: registry name
     name: str = ""
-    #: rig settings this method reads (and accepts as overrides)
+    #: rig settings this method reads (and accepts as overrides); each is a
+    #: field of `formats.Settings`, which says its type, range and default
     settings_keys: tuple = ()
 
     def __init__(self, rig: RigData, settings: dict):
