@@ -7,6 +7,8 @@ from __future__ import annotations
 import copy
 import json
 import re
+import subprocess
+import sys
 
 import pytest
 
@@ -785,3 +787,15 @@ def test_leading_zeros_in_a_vertex_key_name_the_same_vertex():
 
     path = "psd_shapes[0].positions['" + "0" * 40 + "3']"
     bad_rig(change, path, 'vertex 3 of part "arm" in pose "bend90" is already given')
+
+
+def test_importing_formats_loads_neither_the_engine_nor_matplotlib():
+    # Validation runs in CI and in importers: it needs pydantic, not the deformers.
+    code = (
+        "import sys, ccm_cli.formats\n"
+        "heavy = ('matplotlib', 'shapely', 'ccm_cli.methods', 'ccm_cli.pipeline',"
+        " 'ccm_cli.model')\n"
+        "print(sorted(m for m in sys.modules if m.startswith(heavy)))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"
