@@ -32,7 +32,9 @@ class FrameFormat:
         segments) -> bytes`` (`parallel.FrameWriter` is ``writer``); per-frame
         formats only
     compare : str, ``"module:function"`` with ``function(baseline: bytes,
-        output: bytes, tolerance, **where) -> check.compare.Comparison``
+        output: bytes, tolerance, **where) -> check.compare.Comparison``, where
+        ``where`` is what the file's name tells (``first_frame`` of a
+        ``vertices_AAAAA-BBBBB.npy`` shard)
     help : str, one line for ``--help``
     """
 
@@ -72,7 +74,7 @@ register(
         per_frame=True,
         drawn=True,
         encode="ccm_cli.parallel:encode_svg",
-        compare="ccm_cli.regress:compare_svg",
+        compare="ccm_cli.check.compare:compare_svg",
         help="an SVG drawing per frame",
     )
 )
@@ -83,7 +85,7 @@ register(
         per_frame=True,
         drawn=True,
         encode="ccm_cli.parallel:encode_png",
-        compare="ccm_cli.regress:compare_png",
+        compare="ccm_cli.check.compare:compare_png",
         help="a PNG picture per frame",
     )
 )
@@ -94,7 +96,7 @@ register(
         per_frame=True,
         drawn=False,
         encode="ccm_cli.parallel:encode_csv",
-        compare="ccm_cli.regress:compare_vertex_csv",
+        compare="ccm_cli.check.compare:compare_vertex_csv",
         help="a vertex CSV per frame (part,vertex,x,y)",
     )
 )
@@ -105,7 +107,7 @@ register(
         per_frame=False,
         drawn=False,
         encode=None,
-        compare="ccm_cli.regress:compare_npy",
+        compare="ccm_cli.check.compare:compare_npy",
         help="one vertices.npy array (frames, vertices, 2) per method",
     )
 )

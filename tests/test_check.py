@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ccm_cli import regress
+from ccm_cli.check import compare, tree
 from ccm_cli.cli import main
 
 SVG = """<?xml version="1.0" encoding="utf-8"?>
@@ -173,8 +173,8 @@ def test_npy_shard_reports_animation_frame_numbers():
     stack = np.zeros((3, 4, 2))
     moved = stack.copy()
     moved[1, 2] = [3.0, 4.0]
-    result = regress.compare_contents(
-        "ccm/vertices_00010-00013.npy", _npy_bytes(stack), _npy_bytes(moved), regress.Tolerance()
+    result = tree.compare_contents(
+        "ccm/vertices_00010-00013.npy", _npy_bytes(stack), _npy_bytes(moved), compare.Tolerance()
     )[1]
     assert not result.equal and result.worst == 5.0
     assert result.location == {"frame": 11, "vertex": 2}
@@ -228,7 +228,7 @@ def test_rms_is_matplotlibs(tmp_path):
         for k, arr in enumerate(arrays):
             save_png(tmp_path / f"{k}.png", arr)
             blobs.append((tmp_path / f"{k}.png").read_bytes())
-        result = regress.compare_png(*blobs, regress.Tolerance())
+        result = compare.compare_png(*blobs, compare.Tolerance())
         expected = calculate_rms(arrays[0].astype(np.int16), arrays[1].astype(np.int16))
         assert result.worst == pytest.approx(expected, rel=1e-12)
 
@@ -458,17 +458,17 @@ def test_help(run):
 
 
 def test_vertex_csv_distance_and_nan():
-    tol = regress.Tolerance()
+    tol = compare.Tolerance()
     a = vertex_csv(positions(0)).encode()
     xy = positions(0)
     xy[2] += [3.0, 4.0]
-    result = regress.compare_vertex_csv(a, vertex_csv(xy).encode(), tol)
+    result = compare.compare_vertex_csv(a, vertex_csv(xy).encode(), tol)
     assert result.worst == pytest.approx(5.0) and result.location == {"part": "arm", "vertex": 2}
     xy = positions(0)
     xy[0, 0] = np.nan
     nan = vertex_csv(xy).encode()
-    assert regress.compare_vertex_csv(nan, nan.replace(b"nan", b"NaN"), tol).equal
-    assert not regress.compare_vertex_csv(a, nan, tol).equal
+    assert compare.compare_vertex_csv(nan, nan.replace(b"nan", b"NaN"), tol).equal
+    assert not compare.compare_vertex_csv(a, nan, tol).equal
 
 
 def test_hidden_files_are_ignored(trees, run):
@@ -484,3 +484,28 @@ def _npy_bytes(array) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, array)
     return buffer.getvalue()
+
+
+def test_every_frame_format_names_its_comparator():
+    from ccm_cli import frameformats
+
+    for fmt in frameformats.FORMATS.values():
+        assert fmt.comparator().__module__ == "ccm_cli.check.compare", fmt.name
+    kinds = {ext: tree.file_kind(f"lbs/frame_00000.{ext}") for ext in ("svg", "png", "npy")}
+    assert kinds == {"svg": "svg", "png": "png", "npy": "npy"}
+    assert tree.file_kind("lbs/frame_00000.csv", b"part,vertex,x,y\n", None) == "vertices"
+    assert tree.file_kind("metrics.csv", b"frame,method\n", b"frame,method\n") == "table"
+    assert tree.file_kind("compare.gif") == "bytes"
+    assert tree.file_kind("manifest_00024-00036.json") == "manifest"
+
+
+def test_importing_check_loads_neither_matplotlib_nor_pillow():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, ccm_cli.check, ccm_cli.commands.check\n"
+        "print(sorted(m for m in ('matplotlib', 'PIL') if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"

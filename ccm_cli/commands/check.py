@@ -1,5 +1,5 @@
 """`ccm check BASELINE_DIR OUTPUT_DIR`: regression of rendered frames for CI
-(SPEC §5). The comparisons live in `ccm_cli.regress`; this module parses the
+(SPEC §5). The comparisons live in `ccm_cli.check`; this module parses the
 options, prints the table and turns the outcome into the exit status:
 0 all match, 1 something differs, 2 bad input (via `CcmError` in `cli.main`)."""
 
@@ -12,13 +12,14 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from ccm_cli import regress
+from ccm_cli.check import compare, tree
+from ccm_cli.check import report as reports
 from ccm_cli.errors import UsageError
 
 #: Differences (and update changes) listed on stdout before "... and N more".
 LIST_LIMIT = 20
 #: Order of units in the table's "worst" column.
-UNIT_ORDER = [regress.DISTANCE, regress.RMS, regress.ABS]
+UNIT_ORDER = [compare.DISTANCE, compare.RMS, compare.ABS]
 
 
 def _non_negative(ctx, param, value):
@@ -103,7 +104,7 @@ def command(
         _update(baseline_dir, output_dir)
         return
 
-    base, out = regress.check_dirs(baseline_dir, output_dir)
+    base, out = tree.check_dirs(baseline_dir, output_dir)
     exclude = []
     for option, path in (("--report", report_path), ("--junit", junit_path)):
         if path is None:
@@ -112,14 +113,12 @@ def command(
         if resolved.is_relative_to(base):
             raise UsageError(f"{option} {path!r} lies inside BASELINE_DIR; write it elsewhere")
         exclude.append(resolved)  # a report inside OUTPUT_DIR is not an output file
-    tolerance = regress.Tolerance(tol=tol, rtol=rtol, tol_rms=tol_rms)
-    report = regress.compare_trees(
-        base, out, tolerance=tolerance, diff_dir=diff_dir, exclude=exclude
-    )
+    tolerance = compare.Tolerance(tol=tol, rtol=rtol, tol_rms=tol_rms)
+    report = tree.compare_trees(base, out, tolerance=tolerance, diff_dir=diff_dir, exclude=exclude)
     if report_path:
-        regress.write_json_report(report_path, report)
+        reports.write_json_report(report_path, report)
     if junit_path:
-        regress.write_junit_report(junit_path, report)
+        reports.write_junit_report(junit_path, report)
     _print_report(report, report_path=report_path, junit_path=junit_path)
     if not report.ok:
         # `cli.main` runs click with standalone_mode=False, where click turns
@@ -128,7 +127,7 @@ def command(
         sys.exit(1)
 
 
-def _print_report(report: regress.CheckReport, *, report_path, junit_path) -> None:
+def _print_report(report: reports.CheckReport, *, report_path, junit_path) -> None:
     groups = report.groups()
     rows = [("folder", "files", "differ", "worst")]
     for g in groups:
@@ -180,8 +179,8 @@ def _print_report(report: regress.CheckReport, *, report_path, junit_path) -> No
 
 
 def _update(baseline_dir, output_dir) -> None:
-    plan = regress.plan_update(baseline_dir, output_dir)
-    regress.apply_update(baseline_dir, output_dir, plan)
+    plan = tree.plan_update(baseline_dir, output_dir)
+    tree.apply_update(baseline_dir, output_dir, plan)
     lines = (
         [f"added    {p}" for p in plan.added]
         + [f"removed  {p}" for p in plan.removed]

@@ -1,0 +1,322 @@
+"""Walking two trees for ``ccm check``: which files there are, what kind each
+is, and comparing each with its counterpart (`compare_trees`); and replacing a
+baseline by an output, file by file (`plan_update`, `apply_update`).
+
+A frame file's comparator comes from the registry of output formats
+(`ccm_cli.frameformats`, by extension); metrics tables, manifests and other
+files are this module's own business. Files are read only through
+`ccm_cli.files.read_regular` and written only through `ccm_cli.files`.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from ccm_cli import files, frameformats
+from ccm_cli.check import compare
+from ccm_cli.check.compare import Comparison, Tolerance
+from ccm_cli.check.report import (
+    DIFFER,
+    EXTRA,
+    MATCH,
+    MISSING,
+    SKIPPED,
+    CheckReport,
+    FileResult,
+    default_diff_dir,
+    remove_stale_diffs,
+    write_png,
+)
+from ccm_cli.errors import InputError, OutputError, UsageError
+
+_FRAME = re.compile(r"frame_(\d+)")
+_SHARD = re.compile(r"vertices_(\d+)-(\d+)\.npy$")
+
+
+#: Kinds of file that are not frame files (`ccm_cli.frameformats`): compared here.
+TABLE, MANIFEST, BYTES = "table", "manifest", "bytes"
+#: The kind of a frame format's files where it is not the format's name.
+_KIND_OF_FORMAT = {"csv": "vertices"}
+#: The unit of each kind's worst difference, for files equal byte for byte.
+_UNITS = {
+    "vertices": compare.DISTANCE,
+    "npy": compare.DISTANCE,
+    "png": compare.RMS,
+    "svg": compare.ABS,
+    TABLE: compare.ABS,
+}
+
+
+def file_kind(rel: str, baseline: bytes | None = None, output: bytes | None = None) -> str:
+    """How a file is compared: as its frame format's files (``vertices`` for a
+    vertex CSV, ``npy``, ``png``, ``svg``), ``table`` (another CSV:
+    ``metrics.csv``), ``manifest`` (not compared) or ``bytes``; ``csv`` for a
+    CSV whose contents are not given."""
+    name = rel.rsplit("/", 1)[-1].lower()
+    if _is_manifest_name(name):
+        return MANIFEST
+    suffix = _suffix(name)
+    if suffix == "csv":
+        # Vertex CSVs and metrics tables share the extension: the header tells.
+        if baseline is None and output is None:
+            return "csv"  # a file on one side only: not parsed
+        heads = [
+            d.split(b"\n", 1)[0].decode("utf-8-sig", "replace").strip()
+            for d in (baseline, output)
+            if d
+        ]
+        if compare.VERTEX_HEADER not in heads:
+            return TABLE
+    fmt = frameformats.by_extension(suffix)
+    if fmt is None:
+        return BYTES
+    return _KIND_OF_FORMAT.get(fmt.name, fmt.name)
+
+
+def compare_contents(
+    rel: str, baseline: bytes, output: bytes, tolerance: Tolerance
+) -> tuple[str, Comparison]:
+    """Compare two versions of the file at `rel` by its kind; byte-identical
+    contents are equal without parsing. Returns ``(kind, comparison)``.
+
+    Raises ValueError when a file cannot be parsed as its kind.
+    """
+    kind = file_kind(rel, baseline, output)
+    if kind == MANIFEST:
+        return kind, Comparison(True)
+    if baseline == output:
+        unit = _UNITS.get(kind)
+        return kind, Comparison(True, worst=0.0 if unit else None, unit=unit)
+    if kind == TABLE:
+        return kind, compare.compare_table_csv(baseline, output, tolerance)
+    if kind == BYTES:
+        return kind, compare.compare_bytes(baseline, output)
+    comparator = frameformats.by_extension(_suffix(rel.lower())).comparator()
+    return kind, comparator(baseline, output, tolerance, **_where(rel))
+
+
+def _where(rel: str) -> dict:
+    """What a file's name says of where it lies in the animation, for its
+    comparator: a shard ``vertices_AAAAA-BBBBB.npy`` starts at frame A."""
+    shard = _SHARD.search(rel)
+    return {"first_frame": int(shard.group(1))} if shard else {}
+
+
+def _is_manifest_name(name: str) -> bool:
+    return name == "manifest.json" or re.fullmatch(r"manifest_\d+-\d+\.json", name) is not None
+
+
+def _suffix(name: str) -> str:
+    name = name.rsplit("/", 1)[-1]
+    return name.rsplit(".", 1)[-1] if "." in name else ""
+
+
+# --------------------------------------------------------------------------
+# Trees
+
+
+def check_dirs(baseline: str | os.PathLike, output: str | os.PathLike, *, create_baseline=False):
+    """Validate the two tree roots: both directories (the baseline may be
+    missing when `create_baseline`), neither inside the other. Returns both,
+    resolved."""
+    base, out = Path(baseline).resolve(), Path(output).resolve()
+    for label, given, path, may_miss in (
+        ("BASELINE_DIR", baseline, base, create_baseline),
+        ("OUTPUT_DIR", output, out, False),
+    ):
+        if not path.exists():
+            if may_miss:
+                continue
+            raise InputError(f"{label} {str(given)!r} does not exist")
+        if not path.is_dir():
+            raise InputError(f"{label} {str(given)!r} is not a directory")
+    if base == out:
+        raise UsageError("BASELINE_DIR and OUTPUT_DIR are the same directory")
+    if _inside(out, base) or _inside(base, out):
+        raise UsageError(f"one tree lies inside the other: {str(base)!r} and {str(out)!r}")
+    return base, out
+
+
+def list_files(root: Path, *, exclude=()) -> set[str]:
+    """Relative paths (with "/") of the files under `root`, leaving out hidden
+    files and folders (``.gitattributes``, temp files) and anything in `exclude`
+    (absolute paths of files or folders: diff images, reports)."""
+    root = Path(root)
+    excluded = {Path(p).resolve() for p in exclude}
+    found = set()
+    if not root.is_dir():
+        return found
+
+    def on_error(exc):
+        raise InputError(f"cannot read folder: {exc.strerror}", file=exc.filename)
+
+    for dirpath, dirnames, filenames in os.walk(root, onerror=on_error):
+        here = Path(dirpath)
+        dirnames[:] = sorted(
+            d for d in dirnames if not d.startswith(".") and (here / d).resolve() not in excluded
+        )
+        for name in filenames:
+            if name.startswith(".") or (here / name).resolve() in excluded:
+                continue
+            found.add((here / name).relative_to(root).as_posix())
+    return found
+
+
+def compare_trees(
+    baseline: str | os.PathLike,
+    output: str | os.PathLike,
+    *,
+    tolerance: Tolerance = compare.DEFAULT_TOLERANCE,
+    diff_dir: str | os.PathLike | None = None,
+    exclude=(),
+) -> CheckReport:
+    """Compare every file of two trees.
+
+    Missing files (in the baseline only) and extra ones (in the output only)
+    are failures; so is a method folder on one side only. Diff images of
+    failing PNGs go to `diff_dir` (default `default_diff_dir`), mirroring the
+    tree, as ``<frame>-diff.png``; stale ones from an earlier run are removed.
+
+    Raises InputError when a directory is missing or a file cannot be read or
+    parsed, UsageError when `diff_dir` lies inside either tree.
+    """
+    start = time.perf_counter()
+    base, out = check_dirs(baseline, output)
+    diff_root = Path(diff_dir).resolve() if diff_dir is not None else default_diff_dir(out)
+    for label, root in (("BASELINE_DIR", base), ("OUTPUT_DIR", out)):
+        if diff_root == root or _inside(diff_root, root):
+            raise UsageError(f"the diff folder {str(diff_root)!r} lies inside {label}")
+    exclude = [*exclude, diff_root]
+    files_b = list_files(base, exclude=exclude)
+    files_o = list_files(out, exclude=exclude)
+    remove_stale_diffs(diff_root)
+    results = []
+    wrote_diff = False
+    for rel in sorted(files_b | files_o):
+        t0 = time.perf_counter()
+        if rel not in files_o:
+            result = FileResult(rel, MISSING, file_kind(rel), message="missing from the output")
+        elif rel not in files_b:
+            result = FileResult(rel, EXTRA, file_kind(rel), message="not in the baseline")
+        else:
+            data_b, data_o = _read(base / rel), _read(out / rel)
+            try:
+                kind, comparison = compare_contents(rel, data_b, data_o, tolerance)
+            except (ValueError, OSError, EOFError) as exc:
+                raise InputError(
+                    f"cannot compare: {exc}", file=f"{base / rel} or {out / rel}"
+                ) from None
+            status = MATCH if comparison.equal else DIFFER
+            if kind == MANIFEST:
+                status = SKIPPED
+                comparison.message = "not compared: it holds hashes of files compared themselves"
+            location = dict(comparison.location)
+            frame = _FRAME.search(rel)
+            if frame and "frame" not in location:
+                location = {"frame": int(frame.group(1)), **location}
+            result = FileResult(
+                rel,
+                status,
+                kind,
+                worst=comparison.worst,
+                unit=comparison.unit,
+                message=comparison.message,
+                location=location,
+            )
+            if comparison.diff_image is not None:
+                target = diff_root / (rel[: -len(".png")] + "-diff.png")
+                write_png(target, comparison.diff_image)
+                result.diff_image = str(target)
+                wrote_diff = True
+        result.seconds = time.perf_counter() - t0
+        results.append(result)
+    return CheckReport(
+        str(base),
+        str(out),
+        tolerance,
+        results,
+        diff_dir=str(diff_root) if wrote_diff else None,
+        seconds=time.perf_counter() - start,
+    )
+
+
+# --------------------------------------------------------------------------
+# Updating a baseline
+
+
+@dataclass
+class UpdatePlan:
+    """What `apply_update` will do to the baseline (relative paths)."""
+
+    added: list[str]
+    removed: list[str]
+    changed: list[str]
+    unchanged: int
+
+
+def plan_update(baseline: str | os.PathLike, output: str | os.PathLike) -> UpdatePlan:
+    """Compare two trees byte by byte to plan replacing the baseline by the
+    output. The baseline may not exist yet."""
+    base, out = check_dirs(baseline, output, create_baseline=True)
+    files_b, files_o = list_files(base), list_files(out)
+    changed, unchanged = [], 0
+    for rel in sorted(files_b & files_o):
+        if _same_file(base / rel, out / rel):
+            unchanged += 1
+        else:
+            changed.append(rel)
+    return UpdatePlan(sorted(files_o - files_b), sorted(files_b - files_o), changed, unchanged)
+
+
+def apply_update(baseline: str | os.PathLike, output: str | os.PathLike, plan: UpdatePlan) -> None:
+    """Make the baseline a copy of the output: each added or changed file is
+    written atomically (temp file + rename), removed files are deleted and
+    folders left empty by that are removed."""
+    base, out = check_dirs(baseline, output, create_baseline=True)
+    for rel in [*plan.added, *plan.changed]:
+        copy_atomic(out / rel, base / rel)
+    for rel in plan.removed:
+        target = base / rel
+        try:
+            target.unlink()
+        except FileNotFoundError:
+            pass
+        except OSError as exc:
+            raise OutputError(f"cannot remove: {exc.strerror}", file=str(target)) from None
+        parent = target.parent
+        while parent != base and _inside(parent, base):
+            try:
+                parent.rmdir()
+            except OSError:
+                break
+            parent = parent.parent
+
+
+def copy_atomic(source: Path, target: Path) -> None:
+    """`files.copy_atomic`, making the folder first."""
+    files.make_folder(Path(target).parent)
+    files.copy_atomic(source, target)
+
+
+def _inside(path: Path, root: Path) -> bool:
+    return path != root and path.is_relative_to(root)
+
+
+def _read(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        if a.stat().st_size != b.stat().st_size:
+            return False
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", file=exc.filename) from None
+    return _read(a) == _read(b)
