@@ -509,3 +509,134 @@ def test_importing_check_loads_neither_matplotlib_nor_pillow():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"
+
+
+# ---------------------------------------------------------------- refusals
+#
+# Every refusal is exit 2 with one line on stderr, before anything is written:
+# the whole of tmp_path (both trees, the diff folder's place, outside targets)
+# is as it was, and no temporary file is left.
+
+
+def snapshot(root) -> dict:
+    """Every entry under `root`, without following symlinks or opening
+    anything but regular files: path -> what it is (bytes, link target, kind)."""
+    import os
+    import stat
+
+    seen = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            path = os.path.join(dirpath, name)
+            mode = os.lstat(path).st_mode
+            if stat.S_ISLNK(mode):
+                seen[path] = ("link", os.readlink(path))
+            elif stat.S_ISREG(mode):
+                with open(path, "rb") as fh:
+                    seen[path] = ("file", fh.read())
+            else:
+                seen[path] = ("other", stat.S_IFMT(mode))
+    return seen
+
+
+@pytest.fixture
+def refused(run, tmp_path):
+    """Run `ccm ...` expecting a refusal whose one stderr line contains each
+    of `expected`; check that nothing under tmp_path changed. A run that
+    blocks (on a FIFO) fails after 20 s instead of hanging."""
+    import signal
+
+    def on_alarm(signum, frame):
+        raise TimeoutError("ccm check blocked")
+
+    def refused(*args, expected=()):
+        before = snapshot(tmp_path)
+        previous = signal.signal(signal.SIGALRM, on_alarm)
+        signal.alarm(20)
+        try:
+            code, stdout, stderr = run(*args)
+        finally:
+            signal.alarm(0)
+            signal.signal(signal.SIGALRM, previous)
+        assert code == 2, (stdout, stderr)
+        assert stdout == "" and stderr.count("\n") == 1 and stderr.startswith("ccm: "), stderr
+        for text in expected:
+            assert str(text) in stderr, stderr
+        assert snapshot(tmp_path) == before
+        return stderr
+
+    return refused
+
+
+@pytest.mark.parametrize("side", ["golden", "out"])
+@pytest.mark.parametrize("update", [False, True])
+def test_a_fifo_in_either_tree_is_refused_without_blocking(trees, refused, tmp_path, side, update):
+    import os
+
+    fifo = tmp_path / side / "lbs" / "frame_00000.csv"
+    fifo.unlink()
+    os.mkfifo(fifo)
+    args = ("check", "--update", *trees) if update else ("check", *trees)
+    refused(*args, expected=[fifo, "is a FIFO; expected a regular file"])
+    # On one side only, it is refused too (not listed as missing or extra).
+    (tmp_path / ("out" if side == "golden" else "golden") / "lbs" / "frame_00000.csv").unlink()
+    refused(*args, expected=[fifo, "FIFO"])
+
+
+def test_a_fifo_inside_the_tree_behind_a_symlink_is_refused(trees, refused):
+    import os
+
+    base, out = trees
+    os.mkfifo(out / "pipe")
+    (out / "lbs" / "frame_00000.csv").unlink()
+    (out / "lbs" / "frame_00000.csv").symlink_to(out / "pipe")
+    refused("check", base, out, expected=["FIFO"])
+
+
+@pytest.mark.parametrize("update", [False, True])
+def test_a_symlink_to_a_device_or_out_of_the_tree_is_refused(trees, refused, tmp_path, update):
+    base, out = trees
+    args = ("check", "--update", base, out) if update else ("check", base, out)
+    link = out / "lbs" / "frame_00000.png"
+    link.unlink()
+    link.symlink_to("/dev/zero")
+    refused(*args, expected=[link, "is a symlink to '/dev/zero', outside its tree"])
+    elsewhere = tmp_path / "elsewhere.png"
+    shutil.copy(base / "lbs" / "frame_00000.png", elsewhere)
+    link.unlink()
+    link.symlink_to(elsewhere)
+    refused(*args, expected=[link, "outside its tree"])
+    link.unlink()
+    link.symlink_to(link.name)
+    refused(*args, expected=[link, "cannot resolve symlink"])
+    # A symlinked folder pointing out of a tree, in either tree.
+    link.unlink()
+    shutil.copy(elsewhere, link)
+    (tmp_path / "outside").mkdir()
+    for root in (base, out):
+        (root / "extra").symlink_to(tmp_path / "outside")
+        refused(*args, expected=[root / "extra", "outside its tree"])
+        (root / "extra").unlink()
+
+
+def test_a_symlink_to_a_file_inside_its_tree_is_followed(trees, run):
+    base, out = trees
+    # Both methods draw the same frames here: one file may stand for the other.
+    link = out / "lbs" / "frame_00002.csv"
+    link.unlink()
+    link.symlink_to("../ccm_tension-0.5/frame_00002.csv")
+    code, stdout, _ = run("check", base, out)
+    assert code == 0, stdout
+
+
+def test_the_file_size_limit_applies_to_every_file_read(trees, refused, monkeypatch):
+    base, out = trees
+    (out / "compare.gif").write_bytes(b"GIF89a" + bytes(2000))
+    monkeypatch.setenv("CCM_MAX_FILE_MB", "0.001")
+    refused(
+        "check",
+        base,
+        out,
+        expected=[out / "compare.gif", "over the limit of 0.001 MB; set CCM_MAX_FILE_MB"],
+    )
+    refused("check", "--update", base, out, expected=[out / "compare.gif", "CCM_MAX_FILE_MB"])

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ccm_cli import files, frameformats
+from ccm_cli import files, frameformats, limits
 from ccm_cli.check import compare
 from ccm_cli.check.compare import Comparison, Tolerance
 from ccm_cli.check.report import (
@@ -123,7 +124,7 @@ def check_dirs(baseline: str | os.PathLike, output: str | os.PathLike, *, create
     """Validate the two tree roots: both directories (the baseline may be
     missing when `create_baseline`), neither inside the other. Returns both,
     resolved."""
-    base, out = Path(baseline).resolve(), Path(output).resolve()
+    base, out = _resolve(Path(baseline)), _resolve(Path(output))
     for label, given, path, may_miss in (
         ("BASELINE_DIR", baseline, base, create_baseline),
         ("OUTPUT_DIR", output, out, False),
@@ -141,29 +142,94 @@ def check_dirs(baseline: str | os.PathLike, output: str | os.PathLike, *, create
     return base, out
 
 
-def list_files(root: Path, *, exclude=()) -> set[str]:
+def list_files(root: Path, *, exclude=(), real_folders: bool = False) -> set[str]:
     """Relative paths (with "/") of the files under `root`, leaving out hidden
     files and folders (``.gitattributes``, temp files) and anything in `exclude`
-    (absolute paths of files or folders: diff images, reports)."""
-    root = Path(root)
+    (absolute paths of files or folders: diff images).
+
+    Every file listed is a regular file within the size limit
+    (`limits.FILE_MB`), or a symlink to one inside `root`; a symlink to a
+    folder inside `root` is not descended, or, with `real_folders` (a tree
+    ``--update`` writes into), refused.
+
+    Raises InputError naming the first entry that is a FIFO, a device, a
+    socket, a symlink pointing out of `root` or a file over the limit.
+    """
+    root = Path(root).resolve()
     excluded = {Path(p).resolve() for p in exclude}
     found = set()
     if not root.is_dir():
         return found
+    max_bytes = _max_bytes()
 
     def on_error(exc):
         raise InputError(f"cannot read folder: {exc.strerror}", file=exc.filename)
 
     for dirpath, dirnames, filenames in os.walk(root, onerror=on_error):
         here = Path(dirpath)
-        dirnames[:] = sorted(
-            d for d in dirnames if not d.startswith(".") and (here / d).resolve() not in excluded
-        )
-        for name in filenames:
-            if name.startswith(".") or (here / name).resolve() in excluded:
+        folders = []
+        for name in sorted(dirnames):
+            path = here / name
+            if name.startswith(".") or _resolve(path) in excluded:
                 continue
-            found.add((here / name).relative_to(root).as_posix())
+            if path.is_symlink():
+                _check_link(path, root)
+                if real_folders:
+                    raise InputError(
+                        "is a symlink to a folder; ccm check --update writes only into"
+                        " real folders",
+                        file=str(path),
+                    )
+                continue  # not descended: its files are listed where they lie
+            folders.append(name)
+        dirnames[:] = folders
+        for name in filenames:
+            path = here / name
+            if name.startswith(".") or _resolve(path) in excluded:
+                continue
+            if path.is_symlink():
+                _check_link(path, root)
+            _check_file(path, max_bytes)
+            found.add(path.relative_to(root).as_posix())
     return found
+
+
+def _check_link(path: Path, root: Path) -> None:
+    """Refuse a symlink whose target lies outside `root`."""
+    target = _resolve(path)
+    if target != root and not target.is_relative_to(root):
+        raise InputError(
+            f"is a symlink to {str(target)!r}, outside its tree; ccm check follows"
+            " symlinks only within a tree",
+            file=str(path),
+        )
+
+
+def _check_file(path: Path, max_bytes: int) -> None:
+    """Refuse anything but a regular file within the size limit, without
+    opening it (a FIFO would block)."""
+    try:
+        info = path.stat()
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror or exc}", file=str(path)) from None
+    if not stat.S_ISREG(info.st_mode):
+        raise InputError(
+            f"is {files.describe_mode(info.st_mode)}; expected a regular file", file=str(path)
+        )
+    if info.st_size > max_bytes:
+        shown = f"{info.st_size / 1e6:.4g} MB"
+        raise InputError("file of " + limits.FILE_MB.message(None, shown=shown), file=str(path))
+
+
+def _resolve(path: Path) -> Path:
+    try:
+        return path.resolve()
+    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop
+        raise InputError(f"cannot resolve symlink: {exc}", file=str(path)) from None
+
+
+def _max_bytes() -> int:
+    return int(limits.FILE_MB.value() * 1e6)
 
 
 def compare_trees(
@@ -307,10 +373,9 @@ def _inside(path: Path, root: Path) -> bool:
 
 
 def _read(path: Path) -> bytes:
-    try:
-        return path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
+    """A listed file's bytes: a regular file within the size limit, opened
+    without blocking (`files.read_regular`)."""
+    return files.read_regular(path, limit=_max_bytes(), error=InputError)
 
 
 def _same_file(a: Path, b: Path) -> bool:
