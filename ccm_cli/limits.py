@@ -7,9 +7,9 @@ both, as in ``anim.json: duration: 20000000 frames, over the limit of 1000000;
 set CCM_MAX_FRAMES to raise it``. The variables are read when a check runs, not
 at import, so a test or a wrapper script can set them per call.
 
-The checks themselves live where the data is read (`formats`): the file size
-before JSON parsing, counts and magnitudes after it, before the engine builds
-its arrays.
+The checks themselves live where the data is read (`formats`, `check`): the
+file size before JSON parsing, counts and magnitudes after it, before the
+engine builds its arrays; a PNG's pixels before it is decoded.
 """
 
 from __future__ import annotations
@@ -80,7 +80,8 @@ def _show(x) -> str:
     return f"{x:.6g}"
 
 
-#: Bytes of one JSON input file, in MB (1e6 bytes); checked before parsing.
+#: Bytes of one input file, in MB (1e6 bytes): a JSON input, checked before
+#: parsing, and every file `ccm check` reads, checked before reading.
 FILE_MB = Limit("CCM_MAX_FILE_MB", 256, "MB", integer=False)
 #: Vertices of a rig, outline and interior, over all parts.
 VERTICES = Limit("CCM_MAX_VERTICES", 1_000_000, "vertices")
@@ -96,4 +97,9 @@ FRAMES = Limit("CCM_MAX_FRAMES", 1_000_000, "frames")
 #: it leave no headroom for products and view boxes in float64.
 MAGNITUDE = Limit("CCM_MAX_MAGNITUDE", 1e9, "", integer=False)
 
-ALL = (FILE_MB, VERTICES, BONES, WEIGHTS, POSES, FRAMES, MAGNITUDE)
+#: Pixels of one PNG `ccm check` compares, read from its header before it is
+#: decoded: 100 Mpx is 12 times a 4K frame (3840 x 2160) and 3 times an 8K one;
+#: a pair at the limit takes about 2.5 GB to compare.
+PIXELS = Limit("CCM_MAX_PIXELS", 100_000_000, "pixels")
+
+ALL = (FILE_MB, VERTICES, BONES, WEIGHTS, POSES, FRAMES, MAGNITUDE, PIXELS)

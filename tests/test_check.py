@@ -629,6 +629,76 @@ def test_a_symlink_to_a_file_inside_its_tree_is_followed(trees, run):
     assert code == 0, stdout
 
 
+def _png_header(width: int, height: int, *, idat: bytes = b"") -> bytes:
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        body = kind + data
+        return struct.pack(">I", len(data)) + body + struct.pack(">I", zlib.crc32(body))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+@pytest.mark.parametrize("side", ["golden", "out"])
+def test_a_png_declaring_too_many_pixels_is_refused_before_decoding(trees, refused, side, tmp_path):
+    import zlib
+
+    bomb = tmp_path / side / "lbs" / "frame_00001.png"
+    # 10 Gpx declared; the data would inflate to 30 GB.
+    bomb.write_bytes(_png_header(100_000, 100_000, idat=zlib.compress(bytes(1 << 20), 9)))
+    refused(
+        "check",
+        *trees,
+        expected=[
+            bomb,
+            "image of 100000x100000 = 10000000000 pixels, over the limit of 100000000;"
+            " set CCM_MAX_PIXELS to raise it",
+        ],
+    )
+
+
+def test_the_pixel_limit_is_read_from_the_environment(trees, refused, run, monkeypatch):
+    base, out = trees
+    img = image(1)
+    img[0, 0] = 0
+    save_png(out / "lbs" / "frame_00001.png", img)
+    monkeypatch.setenv("CCM_MAX_PIXELS", "2399")  # the frames are 60x40
+    refused("check", base, out, expected=["60x40 = 2400 pixels", "CCM_MAX_PIXELS"])
+    monkeypatch.setenv("CCM_MAX_PIXELS", "2400")
+    assert run("check", base, out)[0] == 1
+
+
+def test_a_png_that_is_not_one_is_refused_naming_its_side(trees, refused):
+    base, out = trees
+    # A GIF under a PNG's name: ccm writes only PNGs, and decodes only PNGs.
+    gif = base / "lbs" / "frame_00000.png"
+    Image.fromarray(image(0)).save(gif, format="GIF")
+    refused("check", base, out, expected=[gif, "not a PNG file"])
+
+
+@pytest.mark.parametrize(
+    "shape, expected",
+    [
+        ((10**9, 10**9, 2), "shape (1000000000, 1000000000, 2) float64 (16000000000000000000 by"),
+        ((5, 5, 2), "header declares shape (5, 5, 2) float64 (400 bytes), the file holds 80"),
+    ],
+)
+def test_an_npy_header_declaring_more_than_the_file_holds_is_refused(
+    trees, refused, shape, expected
+):
+    import io
+
+    base, out = trees
+    buffer = io.BytesIO()
+    header = {"descr": "<f8", "fortran_order": False, "shape": shape}
+    np.lib.format.write_array_header_1_0(buffer, header)
+    target = out / "lbs" / "vertices.npy"
+    target.write_bytes(buffer.getvalue() + bytes(80))
+    refused("check", base, out, expected=[target, expected])
+
+
 def test_the_file_size_limit_applies_to_every_file_read(trees, refused, monkeypatch):
     base, out = trees
     (out / "compare.gif").write_bytes(b"GIF89a" + bytes(2000))

@@ -296,6 +296,7 @@ def test_limit_defaults_and_variables():
         ("CCM_MAX_POSES", 1_000),
         ("CCM_MAX_FRAMES", 1_000_000),
         ("CCM_MAX_MAGNITUDE", 1e9),
+        ("CCM_MAX_PIXELS", 100_000_000),
     }
 
 

@@ -15,14 +15,19 @@ are decoded.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
+import math
 import re
+import struct
 import xml.etree.ElementTree as ET
 from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ccm_cli import limits
 
 VERTEX_HEADER = "part,vertex,x,y"
 
@@ -86,6 +91,21 @@ class Comparison:
     diff_image: np.ndarray | None = None
 
 
+class FileError(ValueError):
+    """One of the two files is unreadable or refused as it stands (a PNG of too
+    many pixels, an ``.npy`` header declaring more data than the file holds),
+    whatever the other holds.
+
+    Attributes
+    ----------
+    side : str, ``"baseline"`` or ``"output"``
+    """
+
+    def __init__(self, side: str, message: str):
+        super().__init__(message)
+        self.side = side
+
+
 def compare_vertex_csv(baseline: bytes, output: bytes, tolerance: Tolerance) -> Comparison:
     """Vertex CSVs (header ``part,vertex,x,y``): same rows, each vertex within
     the tolerance; the worst is the largest Euclidean distance a vertex moved.
@@ -120,10 +140,11 @@ def compare_npy(
     vertex arrays ``(frames, vertices, 2)`` the worst is the largest distance a
     vertex moved, located by frame (counted from `first_frame`) and vertex.
 
-    Raises ValueError when a file is not a readable ``.npy`` array.
+    Raises ValueError (`FileError` naming the side) when a file is not a
+    readable ``.npy`` array.
     """
-    a_b = np.load(io.BytesIO(baseline), allow_pickle=False)
-    a_o = np.load(io.BytesIO(output), allow_pickle=False)
+    a_b = load_npy(baseline, "baseline")
+    a_o = load_npy(output, "output")
     if a_b.shape != a_o.shape:
         return Comparison(False, message=f"shape {a_o.shape}, baseline {a_b.shape}")
     if a_b.dtype != a_o.dtype:
@@ -161,21 +182,65 @@ def compare_npy(
     )
 
 
+def load_npy(data: bytes, side: str = "output") -> np.ndarray:
+    """The array in an ``.npy`` file's bytes. Its header is read first and the
+    shape it declares checked against the bytes that follow, so that a header
+    claiming a huge array is refused before numpy allocates it.
+
+    Raises `FileError` (``side``) when the file is not a readable ``.npy``
+    array or its header and data disagree.
+    """
+    buffer = io.BytesIO(data)
+    try:
+        version = np.lib.format.read_magic(buffer)
+        # Versions 2 and 3 share a header layout (3 differs in text encoding).
+        read_header = (
+            np.lib.format.read_array_header_1_0
+            if version == (1, 0)
+            else np.lib.format.read_array_header_2_0
+        )
+        shape, _, dtype = read_header(buffer)
+    except (ValueError, EOFError) as exc:
+        raise FileError(side, f"not a readable .npy array ({exc})") from None
+    needed = math.prod(shape) * dtype.itemsize
+    held = len(data) - buffer.tell()
+    if needed > held:
+        raise FileError(
+            side,
+            f"header declares shape {_clip(str(shape))} {dtype} ({needed} bytes),"
+            f" the file holds {held} bytes of data",
+        )
+    if limits.FILE_MB.exceeded(needed / 1e6):  # bytes not read from a file
+        shown = f"an array of {needed / 1e6:.4g} MB"
+        raise FileError(side, limits.FILE_MB.message(None, shown=shown))
+    try:
+        return np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise FileError(side, f"not a readable .npy array ({exc})") from None
+
+
 def compare_png(baseline: bytes, output: bytes, tolerance: Tolerance) -> Comparison:
     """PNGs: same size, RMS difference at most ``tol_rms``. The RMS runs over
     all channels of all pixels in 0-255 units, with RGBA images compared as
     RGB when both are fully opaque (as ``matplotlib.testing.compare``).
 
-    Raises ValueError when a file is not a readable image.
+    Each file's size is read from its header and checked against
+    `limits.PIXELS` before anything is decoded; files of different sizes are
+    not decoded at all.
+
+    Raises ValueError (`FileError` naming the side) when a file is not a
+    readable PNG or has too many pixels.
     """
-    img_b, img_o = load_image_pair(baseline, output)
-    if img_b.shape[:2] != img_o.shape[:2]:
-        (hb, wb), (ho, wo) = img_b.shape[:2], img_o.shape[:2]
+    (wb, hb), (wo, ho) = png_size(baseline, "baseline"), png_size(output, "output")
+    if (wb, hb) != (wo, ho):
         return Comparison(False, message=f"image size {wo}x{ho}, baseline {wb}x{hb}")
-    delta = img_o.astype(np.int16) - img_b.astype(np.int16)
-    rms = float(np.sqrt(np.mean(delta.astype(np.float64) ** 2)))
+    img_b, img_o = load_image_pair(baseline, output)
+    if img_b.shape[:2] != img_o.shape[:2]:  # pragma: no cover - the headers said otherwise
+        raise ValueError("decoded image sizes differ from the PNG headers")
+    rms = math.sqrt(_sum_of_squares(img_b, img_o) / img_b.size) if img_b.size else 0.0
     if rms <= tolerance.tol_rms:
         return Comparison(True, worst=rms, unit=RMS)
+    delta = img_o.astype(np.int16) - img_b.astype(np.int16)
     changed = np.any(delta != 0, axis=2)
     ys, xs = np.nonzero(changed)
     diff = np.clip(np.abs(delta) * DIFF_GAIN, 0, 255).astype(np.uint8)
@@ -194,17 +259,78 @@ def compare_png(baseline: bytes, output: bytes, tolerance: Tolerance) -> Compari
 
 def load_image_pair(baseline: bytes, output: bytes) -> tuple[np.ndarray, np.ndarray]:
     """Decode two PNGs as ``(h, w, 3)`` or, when either has any transparency,
-    ``(h, w, 4)`` uint8 arrays."""
+    ``(h, w, 4)`` uint8 arrays; each is checked as `png_size` checks it first.
+
+    Raises ValueError (`FileError` naming the side) when a file is not a
+    readable PNG or has too many pixels.
+    """
     from PIL import Image
 
     images = []
-    for data in (baseline, output):
-        with Image.open(io.BytesIO(data)) as img:
-            img.load()
-            images.append(img.convert("RGBA"))
+    for side, data in (("baseline", baseline), ("output", output)):
+        png_size(data, side)
+        try:
+            with _pillow_pixel_limit(), Image.open(io.BytesIO(data), formats=["PNG"]) as img:
+                img.load()
+                images.append(img.convert("RGBA"))
+        except (OSError, ValueError, EOFError, Image.DecompressionBombError) as exc:
+            raise FileError(side, f"not a readable PNG ({exc})") from None
     opaque = all(img.getextrema()[3][0] == 255 for img in images)
     arrays = [np.asarray(img.convert("RGB") if opaque else img) for img in images]
     return arrays[0], arrays[1]
+
+
+#: The eight bytes every PNG starts with.
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_size(data: bytes, side: str = "output") -> tuple[int, int]:
+    """``(width, height)`` of a PNG, from its IHDR chunk (which the format puts
+    first), refusing more pixels than `limits.PIXELS` before any is decoded.
+
+    Raises `FileError` (``side``) when the data does not start as a PNG or the
+    image is too large.
+    """
+    if len(data) < 24 or data[:8] != PNG_SIGNATURE or data[12:16] != b"IHDR":
+        raise FileError(side, "not a PNG file (no PNG signature and IHDR chunk)")
+    width, height = struct.unpack(">II", data[16:24])
+    if limits.PIXELS.exceeded(width * height):
+        shown = f"image of {width}x{height} = {width * height} pixels"
+        raise FileError(side, limits.PIXELS.message(None, shown=shown))
+    return width, height
+
+
+@contextlib.contextmanager
+def _pillow_pixel_limit():
+    """Pillow's own guard against decompression bombs, set to ccm's limit for
+    the duration (its default, 89 Mpx, would warn on stderr below ccm's)."""
+    from PIL import Image
+
+    previous = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = int(limits.PIXELS.value())
+    try:
+        yield
+    finally:
+        Image.MAX_IMAGE_PIXELS = previous
+
+
+#: Channel values per block when summing squared differences: bounds the
+#: temporary int64 arrays to 32 MB whatever the image size.
+_BLOCK = 1 << 22
+
+
+def _sum_of_squares(img_b: np.ndarray, img_o: np.ndarray) -> int:
+    """The sum over all channels of all pixels of the squared difference,
+    exactly, in blocks of rows. Divided by the count it is bit for bit the
+    mean matplotlib's ``calculate_rms`` takes: every partial sum is an integer
+    below 2**53, which float64 holds exactly."""
+    rows = max(1, _BLOCK // max(1, img_b[0].size if len(img_b) else 1))
+    total = 0
+    for start in range(0, img_b.shape[0], rows):
+        delta = img_o[start : start + rows].astype(np.int64) - img_b[start : start + rows]
+        flat = delta.ravel()
+        total += int(flat @ flat)
+    return total
 
 
 def compare_svg(baseline: bytes, output: bytes, tolerance: Tolerance) -> Comparison:

@@ -272,6 +272,9 @@ def compare_trees(
             data_b, data_o = _read(base / rel), _read(out / rel)
             try:
                 kind, comparison = compare_contents(rel, data_b, data_o, tolerance)
+            except compare.FileError as exc:
+                root = base if exc.side == "baseline" else out
+                raise InputError(str(exc), file=str(root / rel)) from None
             except (ValueError, OSError, EOFError) as exc:
                 raise InputError(
                     f"cannot compare: {exc}", file=f"{base / rel} or {out / rel}"
