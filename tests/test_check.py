@@ -73,7 +73,8 @@ def make_tree(root, frames=4, methods=("lbs", "ccm_tension-0.5")):
             metrics.append(f"{n},{method},{1 - 0.01 * n!r},True,{error}")
     (root / "metrics.csv").write_text("\n".join(metrics) + "\n")
     (root / "compare.gif").write_bytes(b"GIF89a fake")
-    (root / "manifest.json").write_text(json.dumps({"files": {"metrics.csv": "sha256:00"}}))
+    manifest = {"format": "ccm-manifest", "files": {"metrics.csv": "sha256:00"}}
+    (root / "manifest.json").write_text(json.dumps(manifest))
     return root
 
 
@@ -323,7 +324,8 @@ def test_metrics_csv_numeric(trees, run):
 
 def test_other_files_by_bytes_manifest_not_compared(trees, run):
     base, out = trees
-    (out / "manifest.json").write_text(json.dumps({"files": {"metrics.csv": "sha256:11"}}))
+    manifest = {"format": "ccm-manifest", "files": {"metrics.csv": "sha256:11"}}
+    (out / "manifest.json").write_text(json.dumps(manifest))
     code, stdout, _ = run("check", base, out)
     assert code == 0 and "1 not compared: manifest" in stdout
     (out / "compare.gif").write_bytes(b"GIF89a fakf")
@@ -710,3 +712,68 @@ def test_the_file_size_limit_applies_to_every_file_read(trees, refused, monkeypa
         expected=[out / "compare.gif", "over the limit of 0.001 MB; set CCM_MAX_FILE_MB"],
     )
     refused("check", "--update", base, out, expected=[out / "compare.gif", "CCM_MAX_FILE_MB"])
+
+
+@pytest.mark.parametrize("inside", [False, True])
+def test_update_refuses_a_symlinked_folder_in_the_baseline(trees, refused, tmp_path, inside):
+    base, out = trees
+    (out / "lbs" / "frame_00001.csv").write_text(vertex_csv(positions(1) + 1))
+    if inside:  # a folder standing for another of the same tree
+        shutil.rmtree(base / "lbs")
+        (base / "lbs").symlink_to("ccm_tension-0.5")
+        expected = [base / "lbs", "is a symlink to a folder; ccm check --update writes only"]
+    else:
+        target = tmp_path / "target"
+        shutil.move(base / "lbs", target)
+        (base / "lbs").symlink_to(target)
+        expected = [base / "lbs", "outside its tree"]
+    refused("check", "--update", base, out, expected=expected)
+
+
+@pytest.mark.parametrize(
+    "manifest",
+    [None, {"files": {}}, {"format": "something-else"}, "not json"],
+    ids=["none", "no-format", "other-format", "not-json"],
+)
+def test_update_refuses_a_folder_that_is_not_a_baseline(tmp_path, refused, manifest):
+    folder = tmp_path / "docs"
+    (folder / "notes").mkdir(parents=True)
+    (folder / "notes" / "todo.txt").write_text("keep me\n")
+    (folder / "frame_00000.csv").write_text("mine\n")
+    if manifest is not None:
+        text = manifest if isinstance(manifest, str) else json.dumps(manifest)
+        (folder / "manifest.json").write_text(text)
+    out = make_tree(tmp_path / "out", frames=1)
+    refused(
+        "check",
+        "--update",
+        folder,
+        out,
+        expected=[f"BASELINE_DIR '{folder}' is not empty and holds no ccm manifest"],
+    )
+
+
+def test_update_takes_an_empty_folder_and_a_shards_manifest(tmp_path, run):
+    out = make_tree(tmp_path / "out", frames=1)
+    empty = tmp_path / "empty"
+    (empty / ".git").mkdir(parents=True)  # hidden files are not the baseline's
+    (empty / ".git" / "HEAD").write_text("ref\n")
+    assert run("check", "--update", empty, out)[0] == 0
+    assert (empty / ".git" / "HEAD").read_text() == "ref\n"
+    (empty / "manifest.json").rename(empty / "manifest_00000-00001.json")
+    (empty / "lbs" / "stale.csv").write_text("old\n")
+    code, stdout, _ = run("check", "--update", empty, out)
+    assert code == 0 and "removed  lbs/stale.csv" in stdout
+
+
+def test_apply_update_deletes_only_what_its_listing_names(tmp_path):
+    base = make_tree(tmp_path / "golden", frames=1)
+    out = make_tree(tmp_path / "out", frames=1)
+    (base / ".keep").write_text("hidden\n")
+    outside = tmp_path / "outside.txt"
+    outside.write_text("not the baseline's\n")
+    plan = tree.UpdatePlan(
+        added=[], removed=[".keep", "../outside.txt", "nope"], changed=[], unchanged=0
+    )
+    tree.apply_update(base, out, plan)
+    assert (base / ".keep").exists() and outside.exists()

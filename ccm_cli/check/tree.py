@@ -10,6 +10,7 @@ files are this module's own business. Files are read only through
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import stat
@@ -33,6 +34,7 @@ from ccm_cli.check.report import (
     write_png,
 )
 from ccm_cli.errors import InputError, OutputError, UsageError
+from ccm_cli.manifest import FORMAT as MANIFEST_FORMAT
 
 _FRAME = re.compile(r"frame_(\d+)")
 _SHARD = re.compile(r"vertices_(\d+)-(\d+)\.npy$")
@@ -329,9 +331,20 @@ class UpdatePlan:
 
 def plan_update(baseline: str | os.PathLike, output: str | os.PathLike) -> UpdatePlan:
     """Compare two trees byte by byte to plan replacing the baseline by the
-    output. The baseline may not exist yet."""
+    output. The baseline may not exist yet; if it does, it must be empty or
+    hold a ccm manifest (`is_ccm_tree`), so that a mistyped path does not
+    replace a folder ccm did not write.
+
+    Raises UsageError for another folder, InputError for a file either
+    listing refuses (`list_files`; in the baseline a symlinked folder too).
+    """
     base, out = check_dirs(baseline, output, create_baseline=True)
-    files_b, files_o = list_files(base), list_files(out)
+    files_b, files_o = list_files(base, real_folders=True), list_files(out)
+    if files_b and not is_ccm_tree(base, files_b):
+        raise UsageError(
+            f"BASELINE_DIR {str(baseline)!r} is not empty and holds no ccm manifest"
+            " (manifest.json); ccm check --update replaces only a tree ccm wrote"
+        )
     changed, unchanged = [], 0
     for rel in sorted(files_b & files_o):
         if _same_file(base / rel, out / rel):
@@ -344,11 +357,19 @@ def plan_update(baseline: str | os.PathLike, output: str | os.PathLike) -> Updat
 def apply_update(baseline: str | os.PathLike, output: str | os.PathLike, plan: UpdatePlan) -> None:
     """Make the baseline a copy of the output: each added or changed file is
     written atomically (temp file + rename), removed files are deleted and
-    folders left empty by that are removed."""
+    folders left empty by that are removed. Both trees are listed again
+    (`list_files`, as `plan_update` lists them): only files of the output's
+    listing are copied and only files of the baseline's are deleted, whatever
+    the plan names."""
     base, out = check_dirs(baseline, output, create_baseline=True)
+    files_b, files_o = list_files(base, real_folders=True), list_files(out)
+    max_bytes = _max_bytes()
     for rel in [*plan.added, *plan.changed]:
-        copy_atomic(out / rel, base / rel)
+        if rel in files_o:
+            copy_atomic(out / rel, base / rel, limit=max_bytes)
     for rel in plan.removed:
+        if rel not in files_b:
+            continue
         target = base / rel
         try:
             target.unlink()
@@ -365,10 +386,25 @@ def apply_update(baseline: str | os.PathLike, output: str | os.PathLike, plan: U
             parent = parent.parent
 
 
-def copy_atomic(source: Path, target: Path) -> None:
+def is_ccm_tree(root: Path, listed: set[str]) -> bool:
+    """Whether the top of `root` holds a ccm manifest: a ``manifest.json`` or
+    ``manifest_AAAAA-BBBBB.json`` (of `listed`) whose ``format`` is ccm's."""
+    for rel in sorted(listed):
+        if "/" in rel or not _is_manifest_name(rel.lower()):
+            continue
+        try:
+            data = json.loads(_read(root / rel))
+        except (InputError, ValueError):
+            continue  # not readable as a manifest: not one
+        if isinstance(data, dict) and data.get("format") == MANIFEST_FORMAT:
+            return True
+    return False
+
+
+def copy_atomic(source: Path, target: Path, *, limit: int | None = None) -> None:
     """`files.copy_atomic`, making the folder first."""
     files.make_folder(Path(target).parent)
-    files.copy_atomic(source, target)
+    files.copy_atomic(source, target, limit=limit)
 
 
 def _inside(path: Path, root: Path) -> bool:
