@@ -341,12 +341,12 @@ def test_json_and_junit_reports(trees, run, tmp_path):
     xy = positions(0)
     xy[1] += [0.3, 0.4]
     (out / "lbs" / "frame_00000.csv").write_text(vertex_csv(xy))
-    report, junit = tmp_path / "reports" / "check.json", out / "junit.xml"
+    report, junit = tmp_path / "reports" / "check.json", tmp_path / "junit.xml"
     code, stdout, _ = run("check", base, out, "--report", report, "--junit", junit)
     assert code == 1
     data = json.loads(report.read_text())
     assert data["format"] == "ccm-check-report" and data["ok"] is False
-    assert data["summary"]["files"] == n_files(base)  # junit.xml inside OUT is not an output
+    assert data["summary"]["files"] == n_files(base)
     assert data["summary"]["differ"] == 1
     (failure,) = [f for f in data["files"] if f["status"] != "match" and f["kind"] != "manifest"]
     assert failure["path"] == "lbs/frame_00000.csv" and failure["worst"] == pytest.approx(0.5)
@@ -360,8 +360,8 @@ def test_json_and_junit_reports(trees, run, tmp_path):
     assert failed.get("classname") == "lbs" and failed.get("name") == "frame_00000.csv"
     assert "part arm vertex 1 moved 0.5" in failed.find("failure").get("message")
     assert {c.get("classname") for c in cases} >= {"lbs", "ccm_tension-0.5", "compare"}
-    assert not list(report.parent.glob(".*.tmp"))
-    # A second run does not see its own reports in OUTPUT_DIR.
+    assert not list(report.parent.glob(".*tmp*"))
+    # A second run replaces the reports.
     assert run("check", base, out, "--junit", junit)[0] == 1
 
 
@@ -777,3 +777,36 @@ def test_apply_update_deletes_only_what_its_listing_names(tmp_path):
     )
     tree.apply_update(base, out, plan)
     assert (base / ".keep").exists() and outside.exists()
+
+
+@pytest.mark.parametrize("option", ["--report", "--junit"])
+def test_a_report_inside_either_tree_is_refused(trees, refused, option):
+    base, out = trees
+    for label, path in (("OUTPUT_DIR", out / "r.xml"), ("BASELINE_DIR", base / "lbs" / "r.xml")):
+        refused(
+            "check", base, out, option, path, expected=[f"{option} '{path}' lies inside {label}"]
+        )
+    # Also through a symlink placed outside both trees.
+    link = base.parent / "link.xml"
+    link.symlink_to(out / "r.xml")
+    refused("check", base, out, option, link, expected=["lies inside OUTPUT_DIR"])
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder", "device"])
+def test_a_report_path_that_is_not_a_regular_file_is_refused(trees, refused, tmp_path, kind):
+    import os
+
+    base, out = trees
+    if kind == "fifo":
+        path = tmp_path / "report.json"
+        os.mkfifo(path)
+        expected = "is a FIFO; expected a regular file or a path that does not exist"
+    elif kind == "folder":
+        path = tmp_path / "reports"
+        path.mkdir()
+        expected = "is a folder"
+    else:
+        path = "/dev/null"
+        expected = "is a character device"
+    for option in ("--report", "--junit"):
+        refused("check", base, out, option, path, expected=[f"{option} '{path}' {expected}"])

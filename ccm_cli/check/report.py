@@ -12,6 +12,7 @@ import io
 import json
 import math
 import os
+import stat
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,7 @@ import numpy as np
 
 from ccm_cli import files
 from ccm_cli.check.compare import Tolerance
+from ccm_cli.errors import UsageError
 
 #: Group name for files at the top of a tree (metrics.csv, manifest.json, ...).
 TOP = "(top level)"
@@ -223,6 +225,32 @@ def write_png(path: Path, image: np.ndarray) -> None:
     # Diff images are for eyes, not for baselines: fast compression is enough.
     Image.fromarray(image).save(buffer, format="PNG", compress_level=1)
     write_atomic(path, buffer.getvalue())
+
+
+def check_target(option: str, path: str | os.PathLike, trees: dict[str, Path]) -> None:
+    """Refuse a report path (``--report``, ``--junit``) inside one of `trees`
+    (label -> resolved root), or one that exists and is not a regular file (a
+    folder, a FIFO, a device); an absent path is fine. A symlink counts where
+    it points. Checked before anything is compared, so a refusal writes
+    nothing."""
+    try:
+        resolved = Path(path).resolve()
+    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop
+        raise UsageError(f"{option} {str(path)!r}: {exc}") from None
+    for label, root in trees.items():
+        if resolved == root or resolved.is_relative_to(root):
+            raise UsageError(f"{option} {str(path)!r} lies inside {label}; write it elsewhere")
+    try:
+        mode = os.stat(resolved).st_mode
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise UsageError(f"{option} {str(path)!r}: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(mode):
+        raise UsageError(
+            f"{option} {str(path)!r} is {files.describe_mode(mode)}; expected a regular file"
+            " or a path that does not exist"
+        )
 
 
 def write_json_report(path: str | os.PathLike, report: CheckReport) -> None:

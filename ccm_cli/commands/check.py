@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 import sys
-from pathlib import Path
 
 import click
 from click.core import ParameterSource
@@ -65,14 +64,14 @@ def _non_negative(ctx, param, value):
 @click.option(
     "--report",
     "report_path",
-    type=click.Path(dir_okay=False),
+    type=click.Path(),
     default=None,
     help="Write a JSON report of every file compared.",
 )
 @click.option(
     "--junit",
     "junit_path",
-    type=click.Path(dir_okay=False),
+    type=click.Path(),
     default=None,
     help="Write JUnit XML: one test case per file (classname = method folder).",
 )
@@ -105,16 +104,11 @@ def command(
         return
 
     base, out = tree.check_dirs(baseline_dir, output_dir)
-    exclude = []
     for option, path in (("--report", report_path), ("--junit", junit_path)):
-        if path is None:
-            continue
-        resolved = Path(path).resolve()
-        if resolved.is_relative_to(base):
-            raise UsageError(f"{option} {path!r} lies inside BASELINE_DIR; write it elsewhere")
-        exclude.append(resolved)  # a report inside OUTPUT_DIR is not an output file
+        if path is not None:
+            reports.check_target(option, path, {"BASELINE_DIR": base, "OUTPUT_DIR": out})
     tolerance = compare.Tolerance(tol=tol, rtol=rtol, tol_rms=tol_rms)
-    report = tree.compare_trees(base, out, tolerance=tolerance, diff_dir=diff_dir, exclude=exclude)
+    report = tree.compare_trees(base, out, tolerance=tolerance, diff_dir=diff_dir)
     if report_path:
         reports.write_json_report(report_path, report)
     if junit_path:
