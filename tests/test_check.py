@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ccm_cli import regress
+from ccm_cli.check import compare, tree
 from ccm_cli.cli import main
 
 SVG = """<?xml version="1.0" encoding="utf-8"?>
@@ -73,7 +73,8 @@ def make_tree(root, frames=4, methods=("lbs", "ccm_tension-0.5")):
             metrics.append(f"{n},{method},{1 - 0.01 * n!r},True,{error}")
     (root / "metrics.csv").write_text("\n".join(metrics) + "\n")
     (root / "compare.gif").write_bytes(b"GIF89a fake")
-    (root / "manifest.json").write_text(json.dumps({"files": {"metrics.csv": "sha256:00"}}))
+    manifest = {"format": "ccm-manifest", "files": {"metrics.csv": "sha256:00"}}
+    (root / "manifest.json").write_text(json.dumps(manifest))
     return root
 
 
@@ -173,8 +174,8 @@ def test_npy_shard_reports_animation_frame_numbers():
     stack = np.zeros((3, 4, 2))
     moved = stack.copy()
     moved[1, 2] = [3.0, 4.0]
-    result = regress.compare_contents(
-        "ccm/vertices_00010-00013.npy", _npy_bytes(stack), _npy_bytes(moved), regress.Tolerance()
+    result = tree.compare_contents(
+        "ccm/vertices_00010-00013.npy", _npy_bytes(stack), _npy_bytes(moved), compare.Tolerance()
     )[1]
     assert not result.equal and result.worst == 5.0
     assert result.location == {"frame": 11, "vertex": 2}
@@ -228,7 +229,7 @@ def test_rms_is_matplotlibs(tmp_path):
         for k, arr in enumerate(arrays):
             save_png(tmp_path / f"{k}.png", arr)
             blobs.append((tmp_path / f"{k}.png").read_bytes())
-        result = regress.compare_png(*blobs, regress.Tolerance())
+        result = compare.compare_png(*blobs, compare.Tolerance())
         expected = calculate_rms(arrays[0].astype(np.int16), arrays[1].astype(np.int16))
         assert result.worst == pytest.approx(expected, rel=1e-12)
 
@@ -323,7 +324,8 @@ def test_metrics_csv_numeric(trees, run):
 
 def test_other_files_by_bytes_manifest_not_compared(trees, run):
     base, out = trees
-    (out / "manifest.json").write_text(json.dumps({"files": {"metrics.csv": "sha256:11"}}))
+    manifest = {"format": "ccm-manifest", "files": {"metrics.csv": "sha256:11"}}
+    (out / "manifest.json").write_text(json.dumps(manifest))
     code, stdout, _ = run("check", base, out)
     assert code == 0 and "1 not compared: manifest" in stdout
     (out / "compare.gif").write_bytes(b"GIF89a fakf")
@@ -339,12 +341,12 @@ def test_json_and_junit_reports(trees, run, tmp_path):
     xy = positions(0)
     xy[1] += [0.3, 0.4]
     (out / "lbs" / "frame_00000.csv").write_text(vertex_csv(xy))
-    report, junit = tmp_path / "reports" / "check.json", out / "junit.xml"
+    report, junit = tmp_path / "reports" / "check.json", tmp_path / "junit.xml"
     code, stdout, _ = run("check", base, out, "--report", report, "--junit", junit)
     assert code == 1
     data = json.loads(report.read_text())
     assert data["format"] == "ccm-check-report" and data["ok"] is False
-    assert data["summary"]["files"] == n_files(base)  # junit.xml inside OUT is not an output
+    assert data["summary"]["files"] == n_files(base)
     assert data["summary"]["differ"] == 1
     (failure,) = [f for f in data["files"] if f["status"] != "match" and f["kind"] != "manifest"]
     assert failure["path"] == "lbs/frame_00000.csv" and failure["worst"] == pytest.approx(0.5)
@@ -358,8 +360,8 @@ def test_json_and_junit_reports(trees, run, tmp_path):
     assert failed.get("classname") == "lbs" and failed.get("name") == "frame_00000.csv"
     assert "part arm vertex 1 moved 0.5" in failed.find("failure").get("message")
     assert {c.get("classname") for c in cases} >= {"lbs", "ccm_tension-0.5", "compare"}
-    assert not list(report.parent.glob(".*.tmp"))
-    # A second run does not see its own reports in OUTPUT_DIR.
+    assert not list(report.parent.glob(".*tmp*"))
+    # A second run replaces the reports.
     assert run("check", base, out, "--junit", junit)[0] == 1
 
 
@@ -458,17 +460,17 @@ def test_help(run):
 
 
 def test_vertex_csv_distance_and_nan():
-    tol = regress.Tolerance()
+    tol = compare.Tolerance()
     a = vertex_csv(positions(0)).encode()
     xy = positions(0)
     xy[2] += [3.0, 4.0]
-    result = regress.compare_vertex_csv(a, vertex_csv(xy).encode(), tol)
+    result = compare.compare_vertex_csv(a, vertex_csv(xy).encode(), tol)
     assert result.worst == pytest.approx(5.0) and result.location == {"part": "arm", "vertex": 2}
     xy = positions(0)
     xy[0, 0] = np.nan
     nan = vertex_csv(xy).encode()
-    assert regress.compare_vertex_csv(nan, nan.replace(b"nan", b"NaN"), tol).equal
-    assert not regress.compare_vertex_csv(a, nan, tol).equal
+    assert compare.compare_vertex_csv(nan, nan.replace(b"nan", b"NaN"), tol).equal
+    assert not compare.compare_vertex_csv(a, nan, tol).equal
 
 
 def test_hidden_files_are_ignored(trees, run):
@@ -484,3 +486,327 @@ def _npy_bytes(array) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, array)
     return buffer.getvalue()
+
+
+def test_every_frame_format_names_its_comparator():
+    from ccm_cli import frameformats
+
+    for fmt in frameformats.FORMATS.values():
+        assert fmt.comparator().__module__ == "ccm_cli.check.compare", fmt.name
+    kinds = {ext: tree.file_kind(f"lbs/frame_00000.{ext}") for ext in ("svg", "png", "npy")}
+    assert kinds == {"svg": "svg", "png": "png", "npy": "npy"}
+    assert tree.file_kind("lbs/frame_00000.csv", b"part,vertex,x,y\n", None) == "vertices"
+    assert tree.file_kind("metrics.csv", b"frame,method\n", b"frame,method\n") == "table"
+    assert tree.file_kind("compare.gif") == "bytes"
+    assert tree.file_kind("manifest_00024-00036.json") == "manifest"
+
+
+def test_importing_check_loads_neither_matplotlib_nor_pillow():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, ccm_cli.check, ccm_cli.commands.check\n"
+        "print(sorted(m for m in ('matplotlib', 'PIL') if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"
+
+
+# ---------------------------------------------------------------- refusals
+#
+# Every refusal is exit 2 with one line on stderr, before anything is written:
+# the whole of tmp_path (both trees, the diff folder's place, outside targets)
+# is as it was, and no temporary file is left.
+
+
+def snapshot(root) -> dict:
+    """Every entry under `root`, without following symlinks or opening
+    anything but regular files: path -> what it is (bytes, link target, kind)."""
+    import os
+    import stat
+
+    seen = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            path = os.path.join(dirpath, name)
+            mode = os.lstat(path).st_mode
+            if stat.S_ISLNK(mode):
+                seen[path] = ("link", os.readlink(path))
+            elif stat.S_ISREG(mode):
+                with open(path, "rb") as fh:
+                    seen[path] = ("file", fh.read())
+            else:
+                seen[path] = ("other", stat.S_IFMT(mode))
+    return seen
+
+
+@pytest.fixture
+def refused(run, tmp_path):
+    """Run `ccm ...` expecting a refusal whose one stderr line contains each
+    of `expected`; check that nothing under tmp_path changed. A run that
+    blocks (on a FIFO) fails after 20 s instead of hanging."""
+    import signal
+
+    def on_alarm(signum, frame):
+        raise TimeoutError("ccm check blocked")
+
+    def refused(*args, expected=()):
+        before = snapshot(tmp_path)
+        previous = signal.signal(signal.SIGALRM, on_alarm)
+        signal.alarm(20)
+        try:
+            code, stdout, stderr = run(*args)
+        finally:
+            signal.alarm(0)
+            signal.signal(signal.SIGALRM, previous)
+        assert code == 2, (stdout, stderr)
+        assert stdout == "" and stderr.count("\n") == 1 and stderr.startswith("ccm: "), stderr
+        for text in expected:
+            assert str(text) in stderr, stderr
+        assert snapshot(tmp_path) == before
+        return stderr
+
+    return refused
+
+
+@pytest.mark.parametrize("side", ["golden", "out"])
+@pytest.mark.parametrize("update", [False, True])
+def test_a_fifo_in_either_tree_is_refused_without_blocking(trees, refused, tmp_path, side, update):
+    import os
+
+    fifo = tmp_path / side / "lbs" / "frame_00000.csv"
+    fifo.unlink()
+    os.mkfifo(fifo)
+    args = ("check", "--update", *trees) if update else ("check", *trees)
+    refused(*args, expected=[fifo, "is a FIFO; expected a regular file"])
+    # On one side only, it is refused too (not listed as missing or extra).
+    (tmp_path / ("out" if side == "golden" else "golden") / "lbs" / "frame_00000.csv").unlink()
+    refused(*args, expected=[fifo, "FIFO"])
+
+
+def test_a_fifo_inside_the_tree_behind_a_symlink_is_refused(trees, refused):
+    import os
+
+    base, out = trees
+    os.mkfifo(out / "pipe")
+    (out / "lbs" / "frame_00000.csv").unlink()
+    (out / "lbs" / "frame_00000.csv").symlink_to(out / "pipe")
+    refused("check", base, out, expected=["FIFO"])
+
+
+@pytest.mark.parametrize("update", [False, True])
+def test_a_symlink_to_a_device_or_out_of_the_tree_is_refused(trees, refused, tmp_path, update):
+    base, out = trees
+    args = ("check", "--update", base, out) if update else ("check", base, out)
+    link = out / "lbs" / "frame_00000.png"
+    link.unlink()
+    link.symlink_to("/dev/zero")
+    refused(*args, expected=[link, "is a symlink to '/dev/zero', outside its tree"])
+    elsewhere = tmp_path / "elsewhere.png"
+    shutil.copy(base / "lbs" / "frame_00000.png", elsewhere)
+    link.unlink()
+    link.symlink_to(elsewhere)
+    refused(*args, expected=[link, "outside its tree"])
+    link.unlink()
+    link.symlink_to(link.name)
+    refused(*args, expected=[link, "cannot resolve symlink"])
+    # A symlinked folder pointing out of a tree, in either tree.
+    link.unlink()
+    shutil.copy(elsewhere, link)
+    (tmp_path / "outside").mkdir()
+    for root in (base, out):
+        (root / "extra").symlink_to(tmp_path / "outside")
+        refused(*args, expected=[root / "extra", "outside its tree"])
+        (root / "extra").unlink()
+
+
+def test_a_symlink_to_a_file_inside_its_tree_is_followed(trees, run):
+    base, out = trees
+    # Both methods draw the same frames here: one file may stand for the other.
+    link = out / "lbs" / "frame_00002.csv"
+    link.unlink()
+    link.symlink_to("../ccm_tension-0.5/frame_00002.csv")
+    code, stdout, _ = run("check", base, out)
+    assert code == 0, stdout
+
+
+def _png_header(width: int, height: int, *, idat: bytes = b"") -> bytes:
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        body = kind + data
+        return struct.pack(">I", len(data)) + body + struct.pack(">I", zlib.crc32(body))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+@pytest.mark.parametrize("side", ["golden", "out"])
+def test_a_png_declaring_too_many_pixels_is_refused_before_decoding(trees, refused, side, tmp_path):
+    import zlib
+
+    bomb = tmp_path / side / "lbs" / "frame_00001.png"
+    # 10 Gpx declared; the data would inflate to 30 GB.
+    bomb.write_bytes(_png_header(100_000, 100_000, idat=zlib.compress(bytes(1 << 20), 9)))
+    refused(
+        "check",
+        *trees,
+        expected=[
+            bomb,
+            "image of 100000x100000 = 10000000000 pixels, over the limit of 100000000;"
+            " set CCM_MAX_PIXELS to raise it",
+        ],
+    )
+
+
+def test_the_pixel_limit_is_read_from_the_environment(trees, refused, run, monkeypatch):
+    base, out = trees
+    img = image(1)
+    img[0, 0] = 0
+    save_png(out / "lbs" / "frame_00001.png", img)
+    monkeypatch.setenv("CCM_MAX_PIXELS", "2399")  # the frames are 60x40
+    refused("check", base, out, expected=["60x40 = 2400 pixels", "CCM_MAX_PIXELS"])
+    monkeypatch.setenv("CCM_MAX_PIXELS", "2400")
+    assert run("check", base, out)[0] == 1
+
+
+def test_a_png_that_is_not_one_is_refused_naming_its_side(trees, refused):
+    base, out = trees
+    # A GIF under a PNG's name: ccm writes only PNGs, and decodes only PNGs.
+    gif = base / "lbs" / "frame_00000.png"
+    Image.fromarray(image(0)).save(gif, format="GIF")
+    refused("check", base, out, expected=[gif, "not a PNG file"])
+
+
+@pytest.mark.parametrize(
+    "shape, expected",
+    [
+        ((10**9, 10**9, 2), "shape (1000000000, 1000000000, 2) float64 (16000000000000000000 by"),
+        ((5, 5, 2), "header declares shape (5, 5, 2) float64 (400 bytes), the file holds 80"),
+    ],
+)
+def test_an_npy_header_declaring_more_than_the_file_holds_is_refused(
+    trees, refused, shape, expected
+):
+    import io
+
+    base, out = trees
+    buffer = io.BytesIO()
+    header = {"descr": "<f8", "fortran_order": False, "shape": shape}
+    np.lib.format.write_array_header_1_0(buffer, header)
+    target = out / "lbs" / "vertices.npy"
+    target.write_bytes(buffer.getvalue() + bytes(80))
+    refused("check", base, out, expected=[target, expected])
+
+
+def test_the_file_size_limit_applies_to_every_file_read(trees, refused, monkeypatch):
+    base, out = trees
+    (out / "compare.gif").write_bytes(b"GIF89a" + bytes(2000))
+    monkeypatch.setenv("CCM_MAX_FILE_MB", "0.001")
+    refused(
+        "check",
+        base,
+        out,
+        expected=[out / "compare.gif", "over the limit of 0.001 MB; set CCM_MAX_FILE_MB"],
+    )
+    refused("check", "--update", base, out, expected=[out / "compare.gif", "CCM_MAX_FILE_MB"])
+
+
+@pytest.mark.parametrize("inside", [False, True])
+def test_update_refuses_a_symlinked_folder_in_the_baseline(trees, refused, tmp_path, inside):
+    base, out = trees
+    (out / "lbs" / "frame_00001.csv").write_text(vertex_csv(positions(1) + 1))
+    if inside:  # a folder standing for another of the same tree
+        shutil.rmtree(base / "lbs")
+        (base / "lbs").symlink_to("ccm_tension-0.5")
+        expected = [base / "lbs", "is a symlink to a folder; ccm check --update writes only"]
+    else:
+        target = tmp_path / "target"
+        shutil.move(base / "lbs", target)
+        (base / "lbs").symlink_to(target)
+        expected = [base / "lbs", "outside its tree"]
+    refused("check", "--update", base, out, expected=expected)
+
+
+@pytest.mark.parametrize(
+    "manifest",
+    [None, {"files": {}}, {"format": "something-else"}, "not json"],
+    ids=["none", "no-format", "other-format", "not-json"],
+)
+def test_update_refuses_a_folder_that_is_not_a_baseline(tmp_path, refused, manifest):
+    folder = tmp_path / "docs"
+    (folder / "notes").mkdir(parents=True)
+    (folder / "notes" / "todo.txt").write_text("keep me\n")
+    (folder / "frame_00000.csv").write_text("mine\n")
+    if manifest is not None:
+        text = manifest if isinstance(manifest, str) else json.dumps(manifest)
+        (folder / "manifest.json").write_text(text)
+    out = make_tree(tmp_path / "out", frames=1)
+    refused(
+        "check",
+        "--update",
+        folder,
+        out,
+        expected=[f"BASELINE_DIR '{folder}' is not empty and holds no ccm manifest"],
+    )
+
+
+def test_update_takes_an_empty_folder_and_a_shards_manifest(tmp_path, run):
+    out = make_tree(tmp_path / "out", frames=1)
+    empty = tmp_path / "empty"
+    (empty / ".git").mkdir(parents=True)  # hidden files are not the baseline's
+    (empty / ".git" / "HEAD").write_text("ref\n")
+    assert run("check", "--update", empty, out)[0] == 0
+    assert (empty / ".git" / "HEAD").read_text() == "ref\n"
+    (empty / "manifest.json").rename(empty / "manifest_00000-00001.json")
+    (empty / "lbs" / "stale.csv").write_text("old\n")
+    code, stdout, _ = run("check", "--update", empty, out)
+    assert code == 0 and "removed  lbs/stale.csv" in stdout
+
+
+def test_apply_update_deletes_only_what_its_listing_names(tmp_path):
+    base = make_tree(tmp_path / "golden", frames=1)
+    out = make_tree(tmp_path / "out", frames=1)
+    (base / ".keep").write_text("hidden\n")
+    outside = tmp_path / "outside.txt"
+    outside.write_text("not the baseline's\n")
+    plan = tree.UpdatePlan(
+        added=[], removed=[".keep", "../outside.txt", "nope"], changed=[], unchanged=0
+    )
+    tree.apply_update(base, out, plan)
+    assert (base / ".keep").exists() and outside.exists()
+
+
+@pytest.mark.parametrize("option", ["--report", "--junit"])
+def test_a_report_inside_either_tree_is_refused(trees, refused, option):
+    base, out = trees
+    for label, path in (("OUTPUT_DIR", out / "r.xml"), ("BASELINE_DIR", base / "lbs" / "r.xml")):
+        refused(
+            "check", base, out, option, path, expected=[f"{option} '{path}' lies inside {label}"]
+        )
+    # Also through a symlink placed outside both trees.
+    link = base.parent / "link.xml"
+    link.symlink_to(out / "r.xml")
+    refused("check", base, out, option, link, expected=["lies inside OUTPUT_DIR"])
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder", "device"])
+def test_a_report_path_that_is_not_a_regular_file_is_refused(trees, refused, tmp_path, kind):
+    import os
+
+    base, out = trees
+    if kind == "fifo":
+        path = tmp_path / "report.json"
+        os.mkfifo(path)
+        expected = "is a FIFO; expected a regular file or a path that does not exist"
+    elif kind == "folder":
+        path = tmp_path / "reports"
+        path.mkdir()
+        expected = "is a folder"
+    else:
+        path = "/dev/null"
+        expected = "is a character device"
+    for option in ("--report", "--junit"):
+        refused("check", base, out, option, path, expected=[f"{option} '{path}' {expected}"])
