@@ -185,53 +185,93 @@ def test_inverse_affine():
 # -- splines ----------------------------------------------------------------------
 
 
+def _loop_windows(pts):
+    """Every segment's window of a closed spline through ``pts`` (F, m, 2), as
+    the engine builds them: planes (2, F, m, 4)."""
+    m = pts.shape[1]
+    return pts.transpose(2, 0, 1)[:, :, splines.window_indices(np.arange(m), m)]
+
+
+def _segment_points(ends, u, *, derivative=False):
+    """The segments of ``ends`` (2, F, S, 4) at ``u`` (every segment at every
+    u) both ways the engine evaluates them: by the basis matrices at fixed u,
+    and by the power-basis cubics; each (2, F, S, len(u))."""
+    _, f, n_seg, _ = ends.shape
+    segment = np.repeat(np.arange(n_seg), len(u))
+    fractions = np.tile(u, n_seg)
+    matrix = splines.basis_matrix(segment, fractions, n_seg, derivative=derivative)
+    by_matrix = (ends.reshape(2 * f, 4 * n_seg) @ matrix).reshape(2, f, n_seg, len(u))
+    coefficients = splines.power_coefficients(ends)
+    u_frames = np.broadcast_to(fractions, (f, len(fractions)))
+    points, slope = splines.evaluate(coefficients, segment, u_frames, derivative=derivative)
+    by_cubic = (slope if derivative else points).reshape(2, f, n_seg, len(u))
+    return by_matrix, by_cubic
+
+
 def test_hermite_interpolates_its_ends_and_tangents():
-    rng = np.random.default_rng(1)
-    pa, pb, ma, mb = rng.normal(size=(4, 2))
-    h = np.array(2.5)
-    assert np.allclose(splines.hermite(pa, ma, pb, mb, h, np.array(0.0)), pa)
-    assert np.allclose(splines.hermite(pa, ma, pb, mb, h, np.array(1.0)), pb)
-    d0 = splines.hermite(pa, ma, pb, mb, h, np.array(0.0), derivative=True)
-    d1 = splines.hermite(pa, ma, pb, mb, h, np.array(1.0), derivative=True)
-    assert np.allclose(d0, h * ma) and np.allclose(d1, h * mb)
+    ends = np.random.default_rng(1).normal(size=(2, 3, 5, 4))  # P_a, P_b, h m_a, h m_b
+    u = np.array([0.0, 1.0])
+    for form in _segment_points(ends, u):
+        assert np.allclose(form[..., 0], ends[..., 0]) and np.allclose(form[..., 1], ends[..., 1])
+    for form in _segment_points(ends, u, derivative=True):
+        assert np.allclose(form[..., 0], ends[..., 2]) and np.allclose(form[..., 1], ends[..., 3])
+
+
+def test_basis_matrices_and_cubics_agree():
+    ends = np.random.default_rng(4).normal(size=(2, 3, 5, 4))
+    u = np.linspace(0, 1, 9)
+    for derivative in (False, True):
+        by_matrix, by_cubic = _segment_points(ends, u, derivative=derivative)
+        assert np.allclose(by_matrix, by_cubic, rtol=0, atol=1e-12)
 
 
 def test_uniform_knots_with_zero_tension_is_catmull_rom():
     pts = np.random.default_rng(2).normal(size=(1, 7, 2))
-    spacing = splines.knot_spacings(pts, splines.ALPHA["uniform"])
+    windows = _loop_windows(pts)
+    spacing = splines.window_spacings(windows, alpha=splines.ALPHA["uniform"])
     assert np.allclose(spacing, 1.0)
-    m = splines.tangents(pts, spacing, 0.0)
-    assert np.allclose(m, (np.roll(pts, -1, 1) - np.roll(pts, 1, 1)) / 2)
+    assert np.allclose(splines.knot_spacings(pts, alpha=splines.ALPHA["uniform"]), 1.0)
+    m = splines.tangents(windows, spacing, tension=0.0)  # (2, F, S, 2)
+    assert np.allclose(m[..., 0].transpose(1, 2, 0), (np.roll(pts, -1, 1) - np.roll(pts, 1, 1)) / 2)
     # The classic Catmull-Rom matrix form of the segment from P1 to P2.
     p0, p1, p2, p3 = pts[0, :4]
-    for u in (0.25, 0.5, 0.8):
-        classic = 0.5 * (
-            2 * p1
-            + (-p0 + p2) * u
-            + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u**2
-            + (-p0 + 3 * p1 - 3 * p2 + p3) * u**3
-        )
-        ours = splines.hermite(p1, m[0, 1], p2, m[0, 2], spacing[0, 1], np.array(u))
-        assert np.allclose(ours, classic)
+    u = np.array([0.25, 0.5, 0.8])
+    ends = splines.hermite_ends(windows, spacing, tension=0.0)
+    for form in _segment_points(ends, u):
+        for k, t in enumerate(u):
+            classic = 0.5 * (
+                2 * p1
+                + (-p0 + p2) * t
+                + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t**2
+                + (-p0 + 3 * p1 - 3 * p2 + p3) * t**3
+            )
+            assert np.allclose(form[:, 0, 1, k], classic)
 
 
 def test_chord_and_centripetal_knots():
     pts = np.array([[[0.0, 0], [3, 4], [3, 0], [3, 0]]])
-    chord = splines.knot_spacings(pts, 1.0)
-    centripetal = splines.knot_spacings(pts, 0.5)
+    chord = splines.knot_spacings(pts, alpha=1.0)
+    centripetal = splines.knot_spacings(pts, alpha=0.5)
     # |P1-P0| = 5, |P2-P1| = 4, |P3-P2| = 0 (replaced by the mean of the rest), |P0-P3| = 3.
     assert np.allclose(chord, [[5, 4, 4, 3]])
     mean = (5**0.5 + 2 + 3**0.5) / 3
     assert np.allclose(centripetal, [[5**0.5, 2, mean, 3**0.5]])
-    assert np.allclose(splines.knot_spacings(np.zeros((1, 4, 2)), 1.0), 1.0)
+    assert np.allclose(splines.knot_spacings(np.zeros((1, 4, 2)), alpha=1.0), 1.0)
+    # Within the windows the zero stays, for the engine to replace.
+    windows = _loop_windows(pts)
+    assert np.allclose(splines.window_spacings(windows, alpha=1.0)[0, 0], [3, 5, 4])
+    assert np.allclose(splines.window_spacings(windows, alpha=1.0)[0, 2], [4, 0, 3])
+    assert np.allclose(splines.window_spacings(windows, alpha=0.5)[0, 1], [5**0.5, 2, 0])
 
 
 def test_paper_tangent_not_barry_goldman():
     pts = np.array([[[0.0, 0], [1, 0], [1, 5], [0, 5]]])
-    spacing = splines.knot_spacings(pts, 1.0)
-    m = splines.tangents(pts, spacing, -0.5)
-    # m_1 = 1.5 (P2 - P0) / (t2 - t0) with t2 - t0 = 1 + 5.
-    assert np.allclose(m[0, 1], 1.5 * (np.array([1, 5]) - [0, 0]) / 6)
+    windows = _loop_windows(pts)
+    spacing = splines.window_spacings(windows, alpha=1.0)
+    m = splines.tangents(windows, spacing, tension=-0.5)
+    # m_1 = 1.5 (P2 - P0) / (t2 - t0) with t2 - t0 = 1 + 5: segment 1 starts at P1.
+    assert np.allclose(m[:, 0, 1, 0], 1.5 * (np.array([1, 5]) - [0, 0]) / 6)
+    assert np.allclose(m[:, 0, 0, 1], m[:, 0, 1, 0])  # and segment 0 ends there
 
 
 def _cylinder_bulge(spec: str) -> float:

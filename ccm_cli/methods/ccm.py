@@ -11,17 +11,24 @@ corrections by mean value coordinates.
 How a chunk is evaluated (docs/performance.md): LBS of the vertices whose
 positions it needs (`lbs.Skinning`; free vertices only where the spline is not
 enough: interiors and ``free_parameter=lbs`` need their LBS), the cluster
-corrections added, then the splines of every outline at once. The segment ends
-of a chunk are planes ``(2F, 4S)`` (rows (x/y, frame), columns (segment, P_a
-P_b h m_a h m_b)); under ``free_parameter=bind`` the Hermite basis at each free
-vertex's bind fraction is constant, so for a block of free vertices the points
-``S``, the derivatives ``D`` and the detail offset turned into the moving frame
-before its normalization, ``N = [D, D turned +90°] (o0, o1)``, are GEMMs with
-matrices built once (N mixes x and y: its left factor is the ends as
-(frame, (x/y, column))). What is left per vertex-frame, ``S + N / |D|``, is
-a few elementwise passes over the block while it is in cache, the last of
-which writes into the output, by slices where the free vertices run
-consecutively.
+corrections added, then the splines of every outline at once. The spline math
+is `ccm_cli.splines`'s, called through the module; this one decides which
+vertices are fixed and free, where the free ones sit, and how the work is cut.
+The windows ``P[a-1..a+2]`` of the segments with free vertices are gathered
+from the current positions, and `splines.window_spacings` (with
+`splines.knot_spacings` over the whole outline where a spacing is zero) and
+`splines.hermite_ends` give the segment ends, planes (2F, 4S) (rows (x/y,
+frame), columns (segment, P_a P_b h m_a h m_b)). Under ``free_parameter=bind``
+the Hermite basis at each free vertex's bind fraction is constant, so for a
+block of free vertices the points ``S``, the derivatives ``D`` and the detail
+offset turned into the moving frame before its normalization, ``N = [D, D
+turned +90°] (o0, o1)``, are GEMMs with matrices built once from
+`splines.basis_matrix` (N mixes x and y: its left factor is the ends as (frame,
+(x/y, column))); under ``free_parameter=lbs`` the fractions vary by frame and
+each block evaluates the segments' cubics (`splines.power_coefficients`,
+`splines.evaluate`). What is left per vertex-frame, ``S + N / |D|``, is a few
+elementwise passes over the block while it is in cache, the last of which
+writes into the output, by slices where the free vertices run consecutively.
 """
 
 from __future__ import annotations
@@ -248,7 +255,7 @@ class CCM(Method):
             segment=segment,
             rows=slice(0, 0),
             columns=slice(0, 0),
-            near=(segments[:, None] + np.arange(-1, 3)) % len(fixed),
+            near=splines.window_indices(segments, len(fixed)),
         )
 
     def _build_spline(self, parts, outlines) -> _Spline | None:
@@ -280,8 +287,7 @@ class CCM(Method):
         spline.u_bind = np.concatenate(
             [self._fractions(o, pairs[:, p.outline])[0] for p, o in splined]
         )
-        basis = _hermite_basis(spline.u_bind)  # (r, 8)
-        spline.blocks = _spline_blocks(spline.which, basis)
+        spline.blocks = _spline_blocks(spline.which, spline.u_bind)
         for block in spline.blocks:
             block.flat = flat[block.r0 : block.r1]
             block.runs = _runs(block.flat)
@@ -345,43 +351,36 @@ class CCM(Method):
         return np.where(ok, along / np.where(ok, total, 1.0), even)
 
     def _segment_ends(self, spline: _Spline, points: np.ndarray) -> np.ndarray:
-        """Per segment with free vertices, ``P_a, P_b, h m_a, h m_b``, as
-        planes (2, F, S, 4), from the current positions ``points`` (F, n, 2).
+        """Per segment with free vertices, its Hermite ends
+        (`splines.hermite_ends`), planes (2, F, S, 4), from the current
+        positions ``points`` (F, n, 2).
 
         Only the fixed points around those segments enter: a segment a -> b =
-        a+1 needs P[a-1..a+2] for its tangents; all of an outline's fixed
-        points only where one of its knot spacings is zero (replaced by the
-        mean of that outline's others, in that frame).
+        a+1 needs its window P[a-1..a+2]; all of an outline's fixed points
+        only where one of its knot spacings is zero (`splines.knot_spacings`
+        replaces it by the mean of that outline's others, in that frame).
         """
         controls = np.ascontiguousarray(points[:, spline.controls].transpose(2, 0, 1))
-        near = controls[:, :, spline.near]  # (2, F, S, 4)
-        step = near[..., 1:] - near[..., :-1]  # (2, F, S, 3)
-        chords = np.sqrt(step[0] * step[0] + step[1] * step[1])  # (F, S, 3)
-        spacing = chords if self.alpha == 1.0 else chords**self.alpha
-        spacing = np.where(chords > 0, spacing, 0.0)
+        windows = controls[:, :, spline.near]  # (2, F, S, 4)
+        spacing = splines.window_spacings(windows, alpha=self.alpha)
         if not np.all(spacing > 0):
             for part, outline in spline.outlines:
                 if np.all(spacing[:, outline.columns] > 0):
                     continue
-                every = splines.knot_spacings(points[:, part.start + outline.fixed], self.alpha)
+                every = splines.knot_spacings(
+                    points[:, part.start + outline.fixed], alpha=self.alpha
+                )
                 spacing[:, outline.columns] = every[:, outline.near[:, :3]]
-        q = 1.0 - self.tension
-        tangent_a = q * (near[..., 2] - near[..., 0]) / (spacing[..., 0] + spacing[..., 1])
-        tangent_b = q * (near[..., 3] - near[..., 1]) / (spacing[..., 1] + spacing[..., 2])
-        h = spacing[..., 1]
-        ends = np.stack([near[..., 1], near[..., 2], h * tangent_a, h * tangent_b], axis=-1)
-        # C order whatever the layouts numpy chose for the temporaries: the
-        # blocks read it as (2F, 4S) rows.
-        return np.ascontiguousarray(ends)
+        return splines.hermite_ends(windows, spacing, tension=self.tension)
 
     def _block_spline(self, spline, block, ends, u):
         """Points and (with ``detail``) u-derivatives of the spline at a
         block's free vertices, planes (2, F, rows) each.
 
         ``u`` (F, r) are the fractions under ``free_parameter=lbs``, with
-        ``ends`` the segments' polynomials (`_polynomials`); None for the bind
-        fractions, whose basis the block holds, with ``ends`` the segment
-        ends (2, F, S, 4).
+        ``ends`` the segments' cubics (`splines.power_coefficients`); None for
+        the bind fractions, whose basis matrices the block holds, with
+        ``ends`` the segment ends (2, F, S, 4).
         """
         _, f, n_seg, _ = ends.shape
         rows = block.r1 - block.r0
@@ -391,23 +390,8 @@ class CCM(Method):
             if block.derivative is None:
                 return points, None
             return points, (flat @ block.derivative).reshape(2, f, rows)
-        # Per vertex its segment's polynomial, by Horner's rule: S = ((a3 u +
-        # a2) u + a1) u + a0, S' = (3 a3 u + 2 a2) u + a1.
-        a0, a1, a2, a3, a3x3, a2x2 = ends[..., spline.which[block.r0 : block.r1]]
-        u = u[:, block.r0 : block.r1]
-        points = a3 * u
-        points += a2
-        points *= u
-        points += a1
-        points *= u
-        points += a0
-        if not self.detail:
-            return points, None
-        derivative = a3x3 * u
-        derivative += a2x2
-        derivative *= u
-        derivative += a1
-        return points, derivative
+        which = spline.which[block.r0 : block.r1]
+        return splines.evaluate(ends, which, u[:, block.r0 : block.r1], derivative=self.detail)
 
     def _directions(self, spline, block, ends, derivative, normal, fallback):
         """``(x, y), length, normal`` whose ``(x, y) / length`` is the unit
@@ -450,7 +434,7 @@ class CCM(Method):
             by_frame = np.ascontiguousarray(ends.transpose(1, 0, 2, 3)).reshape(f, 2, -1)
             coefficients = ends
         else:
-            coefficients = _polynomials(ends)
+            coefficients = splines.power_coefficients(ends)
         for block in spline.blocks:
             rows = slice(block.r0, block.r1)
             points, derivative = self._block_spline(spline, block, coefficients, u)
@@ -567,25 +551,7 @@ def _runs(flat: np.ndarray) -> list | None:
     ]
 
 
-def _polynomials(ends: np.ndarray) -> np.ndarray:
-    """The segments' cubics ``S(u) = a0 + a1 u + a2 u^2 + a3 u^3`` from their
-    Hermite ends (2, F, S, 4): (6, 2, F, S), ``a0 a1 a2 a3 3a3 2a2``."""
-    p_a, p_b, m_a, m_b = (ends[..., k] for k in range(4))
-    a2 = 3.0 * (p_b - p_a) - 2.0 * m_a - m_b
-    a3 = 2.0 * (p_a - p_b) + m_a + m_b
-    return np.stack([p_a, m_a, a2, a3, 3.0 * a3, 2.0 * a2])
-
-
-def _hermite_basis(u: np.ndarray) -> np.ndarray:
-    """`splines.hermite_basis` and its derivative at ``u`` (r,), stacked as
-    (r, 8): h00 h01 h10 h11, then their derivatives, in the order of the
-    segment ends (P_a, P_b, h m_a, h m_b)."""
-    h00, h10, h01, h11 = splines.hermite_basis(u)
-    d00, d10, d01, d11 = splines.hermite_basis_derivative(u)
-    return np.stack([h00, h01, h10, h11, d00, d01, d10, d11], axis=-1)
-
-
-def _spline_blocks(which: np.ndarray, basis: np.ndarray) -> list:
+def _spline_blocks(which: np.ndarray, u: np.ndarray) -> list:
     """Free vertices (ordered by segment) cut into `_Block` s of consecutive
     segments: a block of s segments and rows vertices costs
     ``SPLINE_BLOCK_COST + rows * 4 s`` (its dense bases have 4 s columns, of
@@ -595,7 +561,7 @@ def _spline_blocks(which: np.ndarray, basis: np.ndarray) -> list:
     Parameters
     ----------
     which : (r,) int, each free vertex's segment (0..S-1, non-decreasing)
-    basis : (r, 8) float, from `_hermite_basis`
+    u : (r,) float, each free vertex's bind fraction
     """
     n_seg = int(which[-1]) + 1
     start = np.searchsorted(which, np.arange(n_seg + 1))  # rows of each segment
@@ -619,11 +585,8 @@ def _spline_blocks(which: np.ndarray, basis: np.ndarray) -> list:
         lo, hi = int(start[s0]), int(start[s1])
         for r0 in range(lo, hi, SPLINE_BLOCK_ROWS):
             r1 = min(r0 + SPLINE_BLOCK_ROWS, hi)
-            rows = np.arange(r1 - r0)
-            cols = 4 * (which[r0:r1] - s0)
-            dense = np.zeros((2, 4 * (s1 - s0), r1 - r0))
-            for k in range(4):
-                dense[0, cols + k, rows] = basis[r0:r1, k]
-                dense[1, cols + k, rows] = basis[r0:r1, 4 + k]
-            blocks.append(_Block(r0, r1, 4 * s0, 4 * s1, dense[0], dense[1]))
+            segment, fraction = which[r0:r1] - s0, u[r0:r1]
+            points = splines.basis_matrix(segment, fraction, s1 - s0)
+            derivative = splines.basis_matrix(segment, fraction, s1 - s0, derivative=True)
+            blocks.append(_Block(r0, r1, 4 * s0, 4 * s1, points, derivative))
     return blocks
