@@ -274,6 +274,67 @@ def test_paper_tangent_not_barry_goldman():
     assert np.allclose(m[:, 0, 0, 1], m[:, 0, 1, 0])  # and segment 0 ends there
 
 
+def test_tension_per_fixed_point():
+    pts = np.random.default_rng(5).normal(size=(3, 6, 2))
+    windows = _loop_windows(pts)
+    spacing = splines.window_spacings(windows, alpha=1.0)
+    scalar = splines.hermite_ends(windows, spacing, tension=-0.5)
+    # An array of the same q is the scalar, bit for bit.
+    same = splines.hermite_ends(windows, spacing, tension=np.full((6, 2), -0.5))
+    assert same.tobytes() == scalar.tobytes()
+    # q at point 2 alone (the end of segment 1, the start of segment 2) moves
+    # only the tangents there.
+    q = np.full((6, 2), -0.5)
+    q[1, 1] = q[2, 0] = 0.5
+    ends = splines.hermite_ends(windows, spacing, tension=q)
+    changed = np.any(ends != scalar, axis=(0, 1))  # (S, 4)
+    expected = np.zeros((6, 4), dtype=bool)
+    expected[1, 3] = expected[2, 2] = True
+    assert np.array_equal(changed, expected)
+    assert np.allclose(ends[..., 2, 2], scalar[..., 2, 2] * (1 - 0.5) / (1 + 0.5))
+
+
+def _cylinder_run(spec: str) -> np.ndarray:
+    rig = formats.load_rig(SAMPLES / "cylinder" / "rig.json")
+    anim = formats.load_anim(SAMPLES / "cylinder" / "anim.json", rig=rig)
+    return evaluate_positions(rig, anim, spec)
+
+
+def _scaled(function, factor):
+    return lambda *args, **kwargs: function(*args, **kwargs) * factor
+
+
+@pytest.mark.parametrize(
+    ("name", "spec", "perturb"),
+    [
+        ("tangents", "ccm", lambda f: _scaled(f, 1.5)),
+        ("tangents", "ccm:free_parameter=lbs", lambda f: _scaled(f, 1.5)),
+        ("tangents", "ccm", lambda f: lambda w, s, *, tension: f(w, s, tension=-tension)),
+        ("hermite_ends", "ccm", lambda f: _scaled(f, 1.01)),
+        (
+            "window_spacings",
+            "ccm:parameterization=centripetal",
+            lambda f: lambda w, *, alpha: f(w, alpha=alpha / 2),
+        ),
+        ("hermite_basis", "ccm", lambda f: _scaled(f, 1.01)),
+        ("hermite_basis_derivative", "ccm", lambda f: lambda u: f(u)[:, ::-1]),
+        ("power_coefficients", "ccm:free_parameter=lbs", lambda f: _scaled(f, 1.01)),
+        (
+            "evaluate",
+            "ccm:free_parameter=lbs",
+            lambda f: lambda *a, **k: tuple(x * 1.01 for x in f(*a, **k)),
+        ),
+    ],
+)
+def test_the_engine_runs_the_spline_functions_the_tests_test(monkeypatch, name, spec, perturb):
+    """Perturbing a function of `splines` changes CCM on the shipped cylinder
+    and leaves LBS alone: the property tests above test the engine's spline."""
+    ccm, lbs = _cylinder_run(spec), _cylinder_run("lbs")
+    monkeypatch.setattr(splines, name, perturb(getattr(splines, name)))
+    assert np.abs(_cylinder_run(spec) - ccm).max() > 1e-3
+    assert _cylinder_run("lbs").tobytes() == lbs.tobytes()
+
+
 def _cylinder_bulge(spec: str) -> float:
     """How far the free vertices of the bent cylinder stand off the chords
     between the fixed vertices around them: larger is rounder."""
