@@ -35,10 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ccm_cli import tol
 from ccm_cli.errors import InputError
 from ccm_cli.importers import ImportResult, key, select_animation
 from ccm_cli.importers.mesh import (
-    SKEW,
     clean,
     decompose2,
     detect_fps,
@@ -60,10 +60,6 @@ _DTYPE = {
 }
 _NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-#: Relative out-of-plane distance (to the mesh's size) that still counts as planar.
-PLANAR = 1e-6
-#: Out-of-plane part of a joint's frame (relative) that still counts as in-plane.
-IN_PLANE = 1e-6
 
 
 # ---------------------------------------------------------------------------
@@ -305,7 +301,7 @@ def _align_z(a: np.ndarray) -> np.ndarray:
     e = np.eye(3)
     for k in range(3):
         for sign in (1.0, -1.0):
-            if abs(a[k] - sign) < 1e-9:
+            if abs(a[k] - sign) < tol.AXIS_SNAP:
                 if k == 2:
                     return np.eye(3) if sign > 0 else np.diag([1.0, -1.0, -1.0])
                 if k == 0:
@@ -327,7 +323,7 @@ def _block(m: np.ndarray) -> np.ndarray:
 
 
 def _off_plane(m: np.ndarray) -> float:
-    scale = max(np.abs(m[:3, :3]).max(), 1e-300)
+    scale = max(np.abs(m[:3, :3]).max(), tol.TINY)
     return float(max(abs(m[0, 2]), abs(m[1, 2]), abs(m[2, 0]), abs(m[2, 1])) / scale)
 
 
@@ -341,7 +337,7 @@ def plane_basis(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, float
     _, _, vt = np.linalg.svd(points - centre)
     n = vt[2] / np.linalg.norm(vt[2])
     for k in range(3):
-        if abs(abs(n[k]) - 1) < 1e-12:
+        if abs(abs(n[k]) - 1) < tol.NORMAL_SNAP:
             n = np.sign(n[k]) * np.eye(3)[k]
     p = points[tris]
     facing = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]).sum(axis=0)
@@ -349,13 +345,13 @@ def plane_basis(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, float
         n = -n
     up = np.array([0.0, 1.0, 0.0])
     v = up - np.dot(up, n) * n
-    if np.linalg.norm(v) < 1e-6:
+    if np.linalg.norm(v) < tol.UP_PARALLEL:
         up = np.array([0.0, 0.0, 1.0])
         v = up - np.dot(up, n) * n
     v /= np.linalg.norm(v)
     u = np.cross(v, n)
     q = np.array([u, v, n])
-    q[np.abs(q) < 1e-15] = 0.0
+    q[np.abs(q) < tol.BASIS_ZERO] = 0.0
     dist = float(np.abs((points - centre) @ n).max())
     size = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
     return q, dist, size
@@ -508,7 +504,7 @@ class _Skin:
             c4[:3, :3] = _align_z(a / np.linalg.norm(a))
             self.align.append(c4)
             f = q4 @ frame @ c4
-            if _off_plane(f) > IN_PLANE:
+            if _off_plane(f) > tol.IN_PLANE:
                 raise InputError(
                     f"skin joint {self.names[k]!r}: its bind frame (inverse bind matrix) does not "
                     "map the mesh plane onto itself",
@@ -528,7 +524,7 @@ class _Skin:
             p = self.parent[k]
             local = self.bind2[k] if p is None else np.linalg.inv(self.bind2[p]) @ self.bind2[k]
             x, y, rot, sx, sy, skew = decompose2(local)
-            if skew > SKEW:
+            if skew > tol.SKEW:
                 warnings.append(
                     f"joint {self.names[k]!r}: its bind pose has skew (non-uniform scale of a "
                     "rotated parent); ccm cannot represent skew, dropped"
@@ -545,7 +541,7 @@ class _Skin:
             @ trs_matrix(t0 if t is None else t, r0 if r is None else r, s0 if s is None else s)
             @ self.align[k]
         )
-        if _off_plane(m) > IN_PLANE and k not in self._warned_plane:
+        if _off_plane(m) > tol.IN_PLANE and k not in self._warned_plane:
             self._warned_plane.add(k)
             self.warnings.append(
                 f"joint {self.names[k]!r}: animated out of the mesh plane; projected onto it"
@@ -593,7 +589,7 @@ def _sampler_eval(interp, times, out, t, path):
         d = float(np.dot(q0, q1))
         if d < 0:
             q1, d = -q1, -d
-        if d > 1 - 1e-12:
+        if d > 1 - tol.SLERP_LINEAR:
             v = q0 + u * (q1 - q0)
             return v / np.linalg.norm(v)
         th = math.acos(min(d, 1.0))
@@ -605,17 +601,17 @@ def _bezier_for(dv, p1, p2) -> tuple[float, float] | None:
     """(y1, y2) of an easing whose Bézier controls are ``v0 + y1·dv`` and
     ``v0 + y2·dv`` for every component, given the control offsets
     ``p1 = P1 - v0`` and ``p2 = v1 - P2``; None if no common pair exists."""
-    scale = max(float(np.abs(dv).max()), float(np.abs(p1).max()), float(np.abs(p2).max()), 1e-300)
-    big = np.abs(dv) > 1e-9 * scale
+    scale = max(float(np.abs(dv).max()), float(np.abs(p1).max()), float(np.abs(p2).max()), tol.TINY)
+    big = np.abs(dv) > tol.BEZIER_FIT * scale
     if not big.any():
         return None
     y1 = p1[big] / dv[big]
     y2 = 1.0 - p2[big] / dv[big]
-    if np.ptp(y1) > 1e-9 or np.ptp(y2) > 1e-9:
+    if np.ptp(y1) > tol.BEZIER_FIT or np.ptp(y2) > tol.BEZIER_FIT:
         return None
     if (
-        np.abs(p1[~big]).max(initial=0.0) > 1e-9 * scale
-        or np.abs(p2[~big]).max(initial=0.0) > 1e-9 * scale
+        np.abs(p1[~big]).max(initial=0.0) > tol.BEZIER_FIT * scale
+        or np.abs(p2[~big]).max(initial=0.0) > tol.BEZIER_FIT * scale
     ):
         return None
     return float(y1[0]), float(y2[0])
@@ -645,8 +641,8 @@ def _convert_channel(skin: _Skin, k: int, path: str, times, out, interp, fps, no
                 exact = _bezier_for(dv, jac @ b_out * dt / 3, jac @ a_in * dt / 3)
                 if (
                     exact is None
-                    and np.abs(jac @ b_out).max() < 1e-12
-                    and np.abs(jac @ a_in).max() < 1e-12
+                    and np.abs(jac @ b_out).max() < tol.ZERO_TANGENT
+                    and np.abs(jac @ a_in).max() < tol.ZERO_TANGENT
                 ):
                     exact = (0.0, 1.0)
             if exact is not None:
@@ -656,7 +652,7 @@ def _convert_channel(skin: _Skin, k: int, path: str, times, out, interp, fps, no
                 m1 = math.ceil(times[i + 1] * fps) - 1
                 for m in range(m0, m1 + 1):
                     tm = m / fps
-                    if times[i] + 1e-9 < tm < times[i + 1] - 1e-9:
+                    if times[i] + tol.KEY_TIME < tm < times[i + 1] - tol.KEY_TIME:
                         extra.append(
                             (tm, skin.offset(k, path, _sampler_eval(interp, times, out, tm, path)))
                         )
@@ -678,11 +674,11 @@ def _constant_offset(skin: _Skin, k: int, path: str, size: float):
     t, r, s = skin.nodes.trs(skin.joints[k])
     value = {"translation": t, "rotation": r, "scale": s}[path]
     off = skin.offset(k, path, value)
-    if path == "translation" and max(abs(off[0]), abs(off[1])) > 1e-9 * size:
+    if path == "translation" and max(abs(off[0]), abs(off[1])) > tol.REST_OFFSET * size:
         return [key(0.0, off)]
-    if path == "rotation" and abs(wrap_degrees(off[0])) > 1e-9:
+    if path == "rotation" and abs(wrap_degrees(off[0])) > tol.REST_OFFSET:
         return [key(0.0, wrap_degrees(off[0]))]
-    if path == "scale" and max(abs(off[0] - 1), abs(off[1] - 1)) > 1e-9:
+    if path == "scale" and max(abs(off[0] - 1), abs(off[1] - 1)) > tol.REST_OFFSET:
         return [key(0.0, off)]
     return None
 
@@ -720,7 +716,7 @@ def import_gltf(path: Path, *, binary: bool, animation=None, fps=None) -> Import
         ]
     )
     q, dist, size = plane_basis(all_pts, all_tris)
-    if size == 0 or dist > PLANAR * size:
+    if size == 0 or dist > tol.PLANAR * size:
         raise InputError(
             f"mesh {mesh_label!r} is not planar: its vertices lie up to {dist:.6g} from their "
             f"best-fit plane (mesh size {size:.6g}); ccm rigs are 2D",

@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ccm_cli import tol
 from ccm_cli.errors import InputError
 from ccm_cli.importers import ImportResult, key, select_animation
 from ccm_cli.importers.mesh import (
-    SKEW,
     clean,
     decompose2,
     detect_fps,
@@ -257,11 +257,11 @@ def import_tscn(path: Path, *, animation=None, fps=None) -> ImportResult:
     bind_values, pose_values = [], []
     for k, name in enumerate(names):
         x, y, rot, sx, sy, skew = decompose2(rest[k])
-        if skew > SKEW:
+        if skew > tol.SKEW:
             warnings.append(f"bone {name!r}: its rest transform has skew; ccm cannot represent it")
         bind_values.append((x, y, rot, sx, sy))
         x, y, rot, sx, sy, skew = decompose2(saved[k])
-        if skew > SKEW:
+        if skew > tol.SKEW:
             warnings.append(f"bone {name!r}: its saved pose has skew; ccm cannot represent it")
         pose_values.append((x, y, rot, sx, sy))
     bones = []
@@ -538,7 +538,7 @@ def _animation(ctx, name, sec, root, fps, warnings) -> dict:
     step_prop = props.get("step")
     if fps is not None:
         rate = float(fps)
-    elif step_prop and abs(1 / float(step_prop) - round(1 / float(step_prop))) < 1e-3:
+    elif step_prop and abs(1 / float(step_prop) - round(1 / float(step_prop))) < tol.FPS_GRID:
         rate = float(round(1 / float(step_prop)))
     else:
         rate = detect_fps(all_times)
@@ -588,11 +588,11 @@ def _constant(channel, bind, pose):
     )
     if channel == "rotation":
         off = [wrap_degrees(off[0])]
-        if abs(off[0]) > 1e-9:
+        if abs(off[0]) > tol.REST_OFFSET:
             return [key(0.0, off[0])]
         return None
     ref = 0.0 if channel == "translation" else 1.0
-    if max(abs(off[0] - ref), abs(off[1] - ref)) > 1e-9:
+    if max(abs(off[0] - ref), abs(off[1] - ref)) > tol.REST_OFFSET:
         return [key(0.0, off)]
     return None
 
@@ -605,12 +605,12 @@ def _keys(track: _Track, wrap: bool, length: float, fps: float, channel, bind):
     # first key and after its last; ccm holds there, so add the seam's values.
     if wrap and len(t) > 1:
         gap = (length - t[-1]) + t[0]
-        if t[0] > 1e-9:
+        if t[0] > tol.KEY_TIME:
             v0 = (
                 v[-1] if track.step or gap <= 0 else track.lerp(v[-1], v[0], (length - t[-1]) / gap)
             )
             t, v = [0.0] + t, [v0] + v
-        if t[-1] < length - 1e-9:
+        if t[-1] < length - tol.KEY_TIME:
             # continues from the last key towards the next cycle's first key
             v1 = (
                 v[-1]

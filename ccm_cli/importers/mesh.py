@@ -14,17 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ccm_cli import tol
 from ccm_cli.errors import InputError
 
 #: Digits kept in written numbers: far below any tolerance the tests use, and
 #: it keeps float noise (1e-17 residues, -0.0) out of the files.
 DIGITS = 12
-#: A 2D linear part has skew when its columns' cosine exceeds this.
-SKEW = 1e-9
-#: Scales this close to 1 are 1: engines store rotations in float32, whose
-#: columns come out a few 1e-7 off unit length, and that noise would otherwise
-#: read as a scale (and make the bone's motion non-rigid for DQS).
-SCALE_SNAP = 1e-6
 
 
 def clean(x: float) -> float:
@@ -44,15 +39,15 @@ def decompose2(m: np.ndarray) -> tuple[float, float, float, float, float, float]
 
     Returns ``(x, y, rotation_deg, sx, sy, skew)`` with ``m = T R S`` exactly
     when ``skew`` (the cosine between the transformed axes) is 0 and the scales
-    are not within `SCALE_SNAP` of 1 (those are read as 1); a reflection shows
+    are not within `tol.SCALE_SNAP` of 1 (those are read as 1); a reflection shows
     as a negative ``sy``.
     """
     a = m[:2, :2]
     sx = math.hypot(a[0, 0], a[1, 0])
     rotation = math.degrees(math.atan2(a[1, 0], a[0, 0]))
     sy = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / sx if sx > 0 else 0.0
-    sx = 1.0 if abs(sx - 1.0) <= SCALE_SNAP else sx
-    sy = 1.0 if abs(sy - 1.0) <= SCALE_SNAP else sy
+    sx = 1.0 if abs(sx - 1.0) <= tol.SCALE_SNAP else sx
+    sy = 1.0 if abs(sy - 1.0) <= tol.SCALE_SNAP else sy
     col1 = math.hypot(a[0, 1], a[1, 1])
     skew = 0.0
     if sx > 0 and col1 > 0:
@@ -288,6 +283,6 @@ def detect_fps(times, *, default: float = 24.0) -> float:
     ones, or ``default``."""
     times = [float(t) for t in times]
     for fps in (24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 120.0):
-        if all(abs(t * fps - round(t * fps)) < 1e-3 for t in times):
+        if all(abs(t * fps - round(t * fps)) < tol.FPS_GRID for t in times):
             return fps
     return default
