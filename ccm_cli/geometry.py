@@ -1,5 +1,5 @@
-"""Polygon geometry the methods need: arc-length runs along closed outlines and
-mean value coordinates (Hormann and Floater 2006)."""
+"""Polygon geometry the methods need: mean value coordinates (Hormann and
+Floater 2006)."""
 
 from __future__ import annotations
 
@@ -55,8 +55,3 @@ def mean_value_coordinates(polygon: np.ndarray, points: np.ndarray) -> np.ndarra
         out[p, i] = r_next[p, i] / total
         out[p, j] = r[p, i] / total
     return out
-
-
-def closed_edge_lengths(points: np.ndarray) -> np.ndarray:
-    """Lengths of the edges i -> i+1 (mod m) of closed polylines, (..., m)."""
-    return np.linalg.norm(np.roll(points, -1, axis=-2) - points, axis=-1)

@@ -85,11 +85,6 @@ def apply(m: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.einsum("...ij,...j->...i", m[..., :2, :2], points) + m[..., :2, 2]
 
 
-def apply_linear(m: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """Apply the linear part of affine matrices to vectors (no translation)."""
-    return np.einsum("...ij,...j->...i", m[..., :2, :2], vectors)
-
-
 def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Batched 3x3 product without BLAS, so each product is the same bits
     whatever the batch it sits in (frames computed in different chunks match)."""

@@ -28,12 +28,6 @@ def clean(x: float) -> float:
     return x + 0.0 if x != 0 else 0.0
 
 
-def affine2(x: float, y: float, rotation_deg: float, sx: float, sy: float) -> np.ndarray:
-    """``T(x, y) · R(rotation) · S(sx, sy)`` as a (3, 3) matrix."""
-    c, s = math.cos(math.radians(rotation_deg)), math.sin(math.radians(rotation_deg))
-    return np.array([[c * sx, -s * sy, x], [s * sx, c * sy, y], [0.0, 0.0, 1.0]])
-
-
 def decompose2(m: np.ndarray) -> tuple[float, float, float, float, float, float]:
     """Split a (3, 3) affine matrix into ccm's bone values.
 
