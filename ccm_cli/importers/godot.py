@@ -17,6 +17,7 @@ pose minus rest) wherever they differ.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -216,8 +217,56 @@ def _cubic_in_time(a, b, pre, post, w, to_t, pre_t, post_t):
 def import_tscn(path: Path, *, animation=None, fps=None) -> ImportResult:
     """Import a Godot 4 ``.tscn`` scene (see the module docstring)."""
     scene = Scene(path)
-    file = scene.file
     warnings: list[str] = []
+    skeleton = _skeleton(scene, warnings)
+    bones = _bone_docs(scene, skeleton)
+    parts, static_bone = _parts(scene, skeleton, warnings)
+    if static_bone is not None:
+        bones.append({"name": static_bone, "parent": None, "length": 0.0})
+    stem = file_stem(path.stem)
+    rig = {
+        "format": "ccm-rig",
+        "version": 1,
+        "name": stem,
+        "note": (
+            f"Imported from Godot scene {path.name}: Skeleton2D {'/'.join(skeleton.path)!r}, in "
+            "skeleton space with y mirrored (Godot's y points down, ccm's up), so rotations "
+            "change sign. Bind pose from the bones' rest transforms."
+        ),
+        "bones": bones,
+        "parts": parts,
+    }
+    anims = _convert_animations(scene, skeleton, animation, fps, warnings)
+    return ImportResult(stem, rig, anims, warnings)
+
+
+@dataclass
+class _Skeleton:
+    """The Skeleton2D being imported and its Bone2D tree, in file order.
+
+    Attributes
+    ----------
+    path : the Skeleton2D's node path
+    bone_paths : the Bone2D node paths below it
+    names : the ccm bone names (unique), one per bone
+    index : bone node path -> its index
+    parent : index of each bone's parent bone (None for a root)
+    bind_values, pose_values : (x, y, rotation_deg, sx, sy) per bone in ccm's
+        axes, of the rest transform and of the pose the scene was saved in
+    """
+
+    path: tuple
+    bone_paths: list[tuple]
+    names: list[str]
+    index: dict[tuple, int]
+    parent: list[int | None]
+    bind_values: list[tuple]
+    pose_values: list[tuple]
+
+
+def _skeleton(scene: Scene, warnings: list) -> _Skeleton:
+    """The scene's first Skeleton2D and its bones' rest and saved values."""
+    file = scene.file
     skeletons = [p for p in scene.order if scene.nodes[p]["type"] == "Skeleton2D"]
     if not skeletons:
         raise InputError("no Skeleton2D node: not a Godot 2D skeletal scene", file=file)
@@ -235,8 +284,6 @@ def import_tscn(path: Path, *, animation=None, fps=None) -> ImportResult:
             "the Skeleton2D has modifications (IK, look-at, physics); ccm cannot represent "
             "them, they are ignored"
         )
-
-    # Bones, in tree (file) order.
     bone_paths = [
         p
         for p in scene.order
@@ -264,15 +311,21 @@ def import_tscn(path: Path, *, animation=None, fps=None) -> ImportResult:
         if skew > tol.SKEW:
             warnings.append(f"bone {name!r}: its saved pose has skew; ccm cannot represent it")
         pose_values.append((x, y, rot, sx, sy))
+    return _Skeleton(skel, bone_paths, names, index, parent, bind_values, pose_values)
+
+
+def _bone_docs(scene: Scene, skeleton: _Skeleton) -> list[dict]:
+    """The rig's ``bones``: rest values, and lengths as Godot shows them."""
+    names, parent = skeleton.names, skeleton.parent
     bones = []
     for k, name in enumerate(names):
-        props = scene.nodes[bone_paths[k]]["props"]
+        props = scene.nodes[skeleton.bone_paths[k]]["props"]
         kids = [c for c in range(len(names)) if parent[c] == k]
         if props.get("auto_calculate_length_and_angle", True) is False or not kids:
             length = float(props.get("length", 16.0))
         else:
-            length = math.hypot(bind_values[kids[0]][0], bind_values[kids[0]][1])
-        x, y, rot, sx, sy = bind_values[k]
+            length = math.hypot(*skeleton.bind_values[kids[0]][:2])
+        x, y, rot, sx, sy = skeleton.bind_values[k]
         bones.append(
             {
                 "name": name,
@@ -284,107 +337,121 @@ def import_tscn(path: Path, *, animation=None, fps=None) -> ImportResult:
                 "length": clean(abs(length)),
             }
         )
+    return bones
 
-    # Polygons skinned to this skeleton.
-    skel_inv = np.linalg.inv(scene.global_matrix(skel))
+
+def _parts(scene: Scene, skeleton: _Skeleton, warnings: list) -> tuple[list[dict], str | None]:
+    """The rig's ``parts`` from the Polygon2D nodes skinned to the skeleton, and
+    the name of the static bone that their unweighted vertices need (or None)."""
+    skel_inv = np.linalg.inv(scene.global_matrix(skeleton.path))
     parts, labels = [], []
     static_bone = None
     for p in scene.order:
         node = scene.nodes[p]
         if node["type"] != "Polygon2D":
             continue
-        props = node["props"]
+        polygon = _skinned_polygon(scene, p, skeleton, skel_inv, warnings)
+        if polygon is None:
+            continue
+        pts2, weights, unbound = polygon
         label = str(node["name"])
-        ref = props.get("skeleton")
-        target = scene.resolve(p, ref.args[0]) if isinstance(ref, Ctor) and ref.args else None
-        if target != skel or not props.get("bones"):
-            warnings.append(f"Polygon2D {label!r} is not skinned to the skeleton; skipped")
-            continue
-        pts = _points(props.get("polygon", Ctor("PackedVector2Array", ())))
-        n = len(pts)
-        if n < 3:
-            warnings.append(f"Polygon2D {label!r} has fewer than 3 vertices; skipped")
-            continue
-        ox, oy = _vec2(props.get("offset"))
-        to_skel = skel_inv @ scene.global_matrix(p)
-        local = np.column_stack([pts + [ox, oy], np.ones(n)])
-        pts2 = (MIRROR @ to_skel @ local.T).T[:, :2]
-        weights, unbound, missing = _godot_weights(props["bones"], n, skel, p, scene, index, names)
-        if missing:
-            warnings.append(
-                f"Polygon2D {label!r}: weights for bone paths not in the skeleton ignored (as "
-                f"Godot does): {', '.join(missing)}"
-            )
         if unbound:
             if static_bone is None:
-                static_bone = unique_names(names + ["static"], "bone")[-1]
+                static_bone = unique_names(skeleton.names + ["static"], "bone")[-1]
             warnings.append(
                 f"Polygon2D {label!r}: {len(unbound)} vertices have no bone weight (Godot leaves "
                 f"them unskinned); bound to a static bone {static_bone!r}"
             )
             for i in unbound:
                 weights[i] = {static_bone: 1.0}
-        polys = props.get("polygons") or []
-        if polys:
-            tris = []
-            for face in polys:
-                idx = [int(i) for i in _floats(face)]
-                if any(not 0 <= i < n for i in idx):
-                    raise InputError(f"Polygon2D {label!r}: polygons index out of range", file=file)
-                tris += [(idx[a], idx[b], idx[c]) for a, b, c in ear_clip(pts2[idx])]
-            tris = np.array(tris, dtype=np.int64)
-            used = np.unique(tris)
-            if len(used) < n:
-                warnings.append(
-                    f"Polygon2D {label!r}: {n - len(used)} vertices in no polygon dropped"
-                )
-            comps = mesh_parts(tris, pts2, file=file, what=f"Polygon2D {label!r}")
-            for c, comp in enumerate(comps):
-                labels.append(label if len(comps) == 1 else f"{label}_{c + 1}")
-                if comp.holes:
-                    warnings.append(
-                        f"{labels[-1]}: the mesh has {comp.holes + 1} boundary loops; the outline "
-                        "is the outer one, the holes' vertices are interior"
-                    )
-                parts.append(_part(pts2, weights, comp.outline, comp.interior, comp.triangles))
-        else:
-            internal = int(props.get("internal_vertex_count", 0))
-            outline = list(range(n - internal))
-            if len(outline) < 3:
-                warnings.append(f"Polygon2D {label!r}: fewer than 3 outline vertices; skipped")
-                continue
-            tris = np.array(ear_clip(pts2[outline]), dtype=np.int64).reshape(-1, 3)
-            labels.append(label)
-            parts.append(_part(pts2, weights, outline, list(range(n - internal, n)), tris))
+        for part_label, part in _polygon_parts(scene, node, pts2, weights, warnings):
+            labels.append(part_label)
+            parts.append(part)
     if not parts:
-        raise InputError("no Polygon2D skinned to the Skeleton2D", file=file)
+        raise InputError("no Polygon2D skinned to the Skeleton2D", file=scene.file)
     for part, name in zip(parts, unique_names(labels, "part"), strict=True):
         part["name"] = name
-    if static_bone is not None:
-        bones.append({"name": static_bone, "parent": None, "length": 0.0})
-    stem = file_stem(path.stem)
-    rig = {
-        "format": "ccm-rig",
-        "version": 1,
-        "name": stem,
-        "note": (
-            f"Imported from Godot scene {path.name}: Skeleton2D {'/'.join(skel)!r}, in skeleton "
-            "space with y mirrored (Godot's y points down, ccm's up), so rotations change "
-            "sign. Bind pose from the bones' rest transforms."
-        ),
-        "bones": bones,
-        "parts": parts,
-    }
+    return parts, static_bone
 
+
+def _skinned_polygon(scene: Scene, p: tuple, skeleton: _Skeleton, skel_inv, warnings):
+    """A Polygon2D's vertices in ccm's skeleton space (n, 2), their weight maps
+    (None where a vertex has no weight) and the indices of those unweighted
+    vertices; None (with a warning) for a polygon that is not imported."""
+    node = scene.nodes[p]
+    props = node["props"]
+    label = str(node["name"])
+    ref = props.get("skeleton")
+    target = scene.resolve(p, ref.args[0]) if isinstance(ref, Ctor) and ref.args else None
+    if target != skeleton.path or not props.get("bones"):
+        warnings.append(f"Polygon2D {label!r} is not skinned to the skeleton; skipped")
+        return None
+    pts = _points(props.get("polygon", Ctor("PackedVector2Array", ())))
+    n = len(pts)
+    if n < 3:
+        warnings.append(f"Polygon2D {label!r} has fewer than 3 vertices; skipped")
+        return None
+    ox, oy = _vec2(props.get("offset"))
+    to_skel = skel_inv @ scene.global_matrix(p)
+    local = np.column_stack([pts + [ox, oy], np.ones(n)])
+    pts2 = (MIRROR @ to_skel @ local.T).T[:, :2]
+    weights, unbound, missing = _godot_weights(props["bones"], n, scene, skeleton)
+    if missing:
+        warnings.append(
+            f"Polygon2D {label!r}: weights for bone paths not in the skeleton ignored (as "
+            f"Godot does): {', '.join(missing)}"
+        )
+    return pts2, weights, unbound
+
+
+def _polygon_parts(scene: Scene, node: dict, pts2, weights, warnings) -> list[tuple[str, dict]]:
+    """(label, part) for each part a skinned Polygon2D gives: one per connected
+    component of its ``polygons``, else its outline with the internal vertices."""
+    props = node["props"]
+    label = str(node["name"])
+    n = len(pts2)
+    polys = props.get("polygons") or []
+    if not polys:
+        internal = int(props.get("internal_vertex_count", 0))
+        outline = list(range(n - internal))
+        if len(outline) < 3:
+            warnings.append(f"Polygon2D {label!r}: fewer than 3 outline vertices; skipped")
+            return []
+        tris = np.array(ear_clip(pts2[outline]), dtype=np.int64).reshape(-1, 3)
+        return [(label, _part(pts2, weights, outline, list(range(n - internal, n)), tris))]
+    tris = []
+    for face in polys:
+        idx = [int(i) for i in _floats(face)]
+        if any(not 0 <= i < n for i in idx):
+            raise InputError(f"Polygon2D {label!r}: polygons index out of range", file=scene.file)
+        tris += [(idx[a], idx[b], idx[c]) for a, b, c in ear_clip(pts2[idx])]
+    tris = np.array(tris, dtype=np.int64)
+    used = np.unique(tris)
+    if len(used) < n:
+        warnings.append(f"Polygon2D {label!r}: {n - len(used)} vertices in no polygon dropped")
+    comps = mesh_parts(tris, pts2, file=scene.file, what=f"Polygon2D {label!r}")
+    out = []
+    for c, comp in enumerate(comps):
+        part_label = label if len(comps) == 1 else f"{label}_{c + 1}"
+        if comp.holes:
+            warnings.append(
+                f"{part_label}: the mesh has {comp.holes + 1} boundary loops; the outline "
+                "is the outer one, the holes' vertices are interior"
+            )
+        out.append((part_label, _part(pts2, weights, comp.outline, comp.interior, comp.triangles)))
+    return out
+
+
+def _convert_animations(scene: Scene, skeleton: _Skeleton, animation, fps, warnings) -> dict:
+    """ccm-anim documents by file stem: every animation, or the one asked for."""
     anims = _animations(scene, warnings)
-    chosen = select_animation(list(anims), animation, file=file)
+    chosen = select_animation(list(anims), animation, file=scene.file)
     stems = unique_names([file_stem(nm) for nm in anims], "animation")
     out: dict[str, dict] = {}
-    ctx = (scene, index, names, bind_values, pose_values)
     for (nm, (sec, root)), st in zip(anims.items(), stems, strict=True):
         if nm in chosen:
-            out[st] = _animation(ctx, nm, sec, root, fps, warnings)
-    return ImportResult(stem, rig, out, warnings)
+            out[st] = _animation(scene, skeleton, nm, sec, root, fps, warnings)
+    return out
 
 
 def _part(pts2, weights, outline, interior, triangles) -> dict:
@@ -400,7 +467,7 @@ def _part(pts2, weights, outline, interior, triangles) -> dict:
     return part
 
 
-def _godot_weights(bones_prop, n, skel, poly_path, scene, index, names):
+def _godot_weights(bones_prop, n, scene: Scene, skeleton: _Skeleton):
     """Per-vertex weights as Godot's Polygon2D computes them: bones in array
     order, each vertex keeping its four largest weights (ties to the earlier
     bone), normalized."""
@@ -411,12 +478,12 @@ def _godot_weights(bones_prop, n, skel, poly_path, scene, index, names):
         bone_path, w = str(items[e]), _floats(items[e + 1])
         if len(w) != n:
             continue  # Godot skips arrays of the wrong length
-        target = Scene.resolve(skel, bone_path)
-        if target not in index:
+        target = Scene.resolve(skeleton.path, bone_path)
+        if target not in skeleton.index:
             if any(x != 0 for x in w):
                 missing.append(bone_path)
             continue
-        b = index[target]
+        b = skeleton.index[target]
         for j in range(n):
             if w[j] == 0.0:
                 continue
@@ -431,7 +498,7 @@ def _godot_weights(bones_prop, n, skel, poly_path, scene, index, names):
             weights.append(None)
             unbound.append(j)
             continue
-        pairs = [(names[b], wk) for wk, b in top[j]]
+        pairs = [(skeleton.names[b], wk) for wk, b in top[j]]
         weights.append(normalize_weights(pairs, file=scene.file, what=f"vertex {j}"))
     return weights, unbound, missing
 
@@ -472,8 +539,9 @@ _CHANNEL = {
 }
 
 
-def _animation(ctx, name, sec, root, fps, warnings) -> dict:
-    scene, index, names, bind_values, pose_values = ctx
+def _animation(scene: Scene, skeleton: _Skeleton, name, sec, root, fps, warnings) -> dict:
+    index, names = skeleton.index, skeleton.names
+    bind_values, pose_values = skeleton.bind_values, skeleton.pose_values
     props = sec.props
     length = float(props.get("length", 1.0))
     loop = int(props.get("loop_mode", 0)) != 0
