@@ -21,7 +21,7 @@ from click.testing import CliRunner
 
 from ccm_cli.cli import cli
 from ccm_cli.errors import InputError
-from ccm_cli.importers import import_file, write_result
+from ccm_cli.importers import FormatError, import_file, write_result
 from ccm_cli.importers.tscn import Ctor, parse
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
@@ -573,6 +573,98 @@ def test_not_a_known_file_stderr_is_one_line(tmp_path, capsys):
         main(["import", str(src)])
     err = capsys.readouterr().err.strip().splitlines()
     assert exc.value.code == 2 and len(err) == 1 and "x.tscn" in err[0]
+
+
+def _import_cli(src, out, capsys):
+    """Exit status and stderr lines of ``ccm import SRC -o OUT``."""
+    from ccm_cli.cli import main
+
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main(["import", str(src), "-o", str(out)])
+    return exc.value.code, capsys.readouterr().err.splitlines()
+
+
+SUPPORTED = "glTF 2.0 JSON (.gltf), glTF 2.0 binary (.glb), Godot 4 text scene (.tscn)"
+
+
+@pytest.mark.parametrize("content", ['{"name": "not a rig"}', "[1, 2]", "hello", ""])
+def test_unknown_file_lists_the_formats(tmp_path, capsys, content):
+    src = tmp_path / "notes.json"
+    src.write_text(content)
+    with pytest.raises(FormatError, match=r"notes\.json: unknown file format; ccm imports "):
+        import_file(src)
+    status, err = _import_cli(src, tmp_path / "o", capsys)
+    assert status == 2 and err == [f"ccm: {src}: unknown file format; ccm imports {SUPPORTED}"]
+    assert not (tmp_path / "o").exists()
+
+
+def _dragonbones():
+    return {"frameRate": 24, "name": "Dragon", "version": "5.5", "armature": [{"name": "a"}]}
+
+
+def _spine():
+    return {"skeleton": {"spine": "4.1.17"}, "bones": [{"name": "root"}], "slots": []}
+
+
+@pytest.mark.parametrize(
+    "doc, name", [(_dragonbones(), "DragonBones JSON"), (_spine(), "Spine JSON")]
+)
+@pytest.mark.parametrize("filename", ["hero.json", "hero.gltf"])
+def test_recognised_but_unsupported_formats_are_refused_by_name(
+    tmp_path, capsys, doc, name, filename
+):
+    src = tmp_path / filename
+    src.write_text(json.dumps(doc))
+    status, err = _import_cli(src, tmp_path / "o", capsys)
+    assert status == 2
+    assert err == [f"ccm: {src}: {name} is not supported yet; ccm imports {SUPPORTED}"]
+    assert not (tmp_path / "o").exists()
+
+
+def test_real_dragonbones_files_are_refused_by_name(tmp_path):
+    found = sorted((REALDATA / "dragonbones").glob("*_ske.json"))
+    if not found:
+        pytest.skip("real DragonBones samples not present")
+    for src in found:
+        with pytest.raises(FormatError, match=r"_ske\.json: DragonBones JSON is not supported"):
+            import_file(src)
+
+
+def test_detection_is_by_content_not_extension(tmp_path):
+    gltf = write_gltf(tmp_path / "tiny.gltf")
+    glb = write_glb(tmp_path / "tiny.glb")
+    for src, renamed in ((gltf, "scene.json"), (glb, "scene.bin"), (TINY_TSCN, "scene.txt")):
+        expect = import_file(src)
+        target = tmp_path / renamed
+        target.write_bytes(src.read_bytes())
+        got = import_file(target)
+        assert got.rig["parts"] == expect.rig["parts"]
+        assert got.animations == expect.animations
+
+
+def test_unrecognised_content_goes_to_the_importer_its_extension_names(tmp_path):
+    for name, message in [
+        ("a.gltf", r"a\.gltf: not valid glTF JSON"),
+        ("b.glb", r"b\.glb: not a \.glb file"),
+        ("c.tscn", r"c\.tscn: not a Godot text scene"),
+    ]:
+        (tmp_path / name).write_text("[nonsense")
+        with pytest.raises(InputError, match=message):
+            import_file(tmp_path / name)
+
+
+def test_every_registered_importer_has_a_name_extensions_and_a_detector():
+    from ccm_cli.importers import IMPORTERS, Importer, importers
+
+    assert len(importers()) == len(IMPORTERS)
+    for imp in importers():
+        assert isinstance(imp, Importer) and imp.name and callable(imp.detect)
+        assert imp.extensions and all(e.startswith(".") and e == e.lower() for e in imp.extensions)
+    assert [imp.name for imp in importers() if imp.load is None] == [
+        "DragonBones JSON",
+        "Spine JSON",
+    ]
 
 
 def test_write_refuses_to_overwrite_source(tmp_path):

@@ -1,15 +1,26 @@
 """Importers: rigs and animations from engines, as ccm files (SPEC §4, §6).
 
-`import_file` looks at a file's content (not only its extension) and hands it
-to the glTF 2.0 reader (`.gltf`, `.glb`) or the Godot 4 scene reader (`.tscn`).
-Each returns an `ImportResult`: a rig dict, one anim dict per animation and the
-warnings about what ccm cannot represent. `write_result` validates them with
-`ccm_cli.formats` and writes them atomically; nothing here prints.
+Each source format is a module of this package defining ``IMPORTER``, an
+`Importer`: its name, its file extensions, a detector that looks at the
+file's content and the function that imports it (trimesh's
+``exchange/load.py`` maps file types to loaders the same way). `IMPORTERS`
+lists those modules, so a new format is one module and one line there.
+`import_file` reads the source once (`Source`), asks every detector, and falls
+back on the extension only when no content matched; an unknown file is an
+error naming the formats ccm imports. A format that is recognised but not
+imported yet (``load`` None) is refused by its name.
+
+An import returns an `ImportResult`: a rig dict, one anim dict per animation
+and the warnings about what ccm cannot represent. `write_result` validates
+them with `ccm_cli.formats` and writes them atomically; nothing here prints.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +29,16 @@ import numpy as np
 from ccm_cli import files
 from ccm_cli.errors import InputError, UsageError
 from ccm_cli.importers.mesh import clean, file_stem
+from ccm_cli.importers.source import Source
+
+#: The importer modules, each defining ``IMPORTER``; detectors are asked in this order.
+IMPORTERS = (
+    "ccm_cli.importers.gltf",
+    "ccm_cli.importers.glb",
+    "ccm_cli.importers.godot",
+    "ccm_cli.importers.dragonbones",
+    "ccm_cli.importers.spine",
+)
 
 
 @dataclass
@@ -42,44 +63,75 @@ class ImportResult:
     warnings: list[str] = field(default_factory=list)
 
 
-def sniff(path: Path) -> str:
-    """``"glb"``, ``"gltf"`` or ``"tscn"`` from the file's first bytes."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(64)
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
-    if head[:4] == b"glTF":
-        return "glb"
-    text = head.lstrip(b"\xef\xbb\xbf \t\r\n")
-    if text.startswith(b"[gd_scene"):
-        return "tscn"
-    if text.startswith(b"{"):
-        return "gltf"
-    suffix = path.suffix.lower()
-    raise InputError(
-        "not a glTF 2.0 file (.gltf JSON or .glb) nor a Godot 4 text scene (.tscn)"
-        + (f" despite its {suffix} extension" if suffix in (".gltf", ".glb", ".tscn") else ""),
-        file=str(path),
-    )
+@dataclass(frozen=True)
+class Importer:
+    """One source format.
+
+    Attributes
+    ----------
+    name : str
+        As messages say it: ``"glTF 2.0 binary"``.
+    extensions : tuple of str
+        Lower case, with the dot: ``(".glb",)``.
+    detect : (Source) -> bool
+        Whether the file's content is in this format (its extension aside).
+    load : (Source, *, animation, fps) -> ImportResult, or None
+        The import; None for a format recognised only to be refused by name.
+    """
+
+    name: str
+    extensions: tuple[str, ...]
+    detect: Callable[[Source], bool]
+    load: Callable[..., ImportResult] | None = None
+
+    def describe(self) -> str:
+        """``glTF 2.0 binary (.glb)``."""
+        return f"{self.name} ({', '.join(self.extensions)})"
+
+
+class FormatError(InputError):
+    """The source is not in a format ccm imports (unknown, or not supported yet)."""
+
+
+@functools.cache
+def importers() -> tuple[Importer, ...]:
+    """The registered importers, in `IMPORTERS` order (modules imported on first use)."""
+    return tuple(importlib.import_module(name).IMPORTER for name in IMPORTERS)
+
+
+def supported() -> str:
+    """The formats ccm imports, for messages."""
+    return ", ".join(imp.describe() for imp in importers() if imp.load is not None)
+
+
+def detect(source: Source) -> Importer:
+    """The importer for ``source``: by its content, else by its extension."""
+    for imp in importers():
+        if imp.detect(source):
+            if imp.load is None:
+                raise FormatError(
+                    f"{imp.name} is not supported yet; ccm imports {supported()}",
+                    file=source.file,
+                )
+            return imp
+    # Content that is not recognisable at all (not even JSON, say) is left to
+    # the importer its extension names, which says what is wrong with it.
+    suffix = source.path.suffix.lower()
+    for imp in importers():
+        if imp.load is not None and suffix in imp.extensions:
+            return imp
+    raise FormatError(f"unknown file format; ccm imports {supported()}", file=source.file)
 
 
 def import_file(source, *, animation: str | None = None, fps: float | None = None) -> ImportResult:
     """Read ``source`` and convert it; ``animation`` keeps only that one
     (by its source name or its file stem), ``fps`` sets the frame rate."""
-    path = Path(source)
-    kind = sniff(path)
     if fps is not None and not fps > 0:
         raise UsageError(f"--fps must be positive, got {fps}")
-    what = "glTF" if kind in ("gltf", "glb") else "Godot scene"
+    src = Source(source)
+    imp = detect(src)
     try:
-        if kind in ("gltf", "glb"):
-            from ccm_cli.importers import gltf
-
-            return gltf.import_gltf(path, binary=kind == "glb", animation=animation, fps=fps)
-        from ccm_cli.importers import godot
-
-        return godot.import_tscn(path, animation=animation, fps=fps)
+        return imp.load(src, animation=animation, fps=fps)
     except (
         KeyError,
         IndexError,
@@ -89,7 +141,9 @@ def import_file(source, *, animation: str | None = None, fps: float | None = Non
         np.linalg.LinAlgError,
     ) as exc:
         # A reference or a value of the wrong kind somewhere deep in the file.
-        raise InputError(f"malformed {what}: {type(exc).__name__}: {exc}", file=str(path)) from None
+        raise InputError(
+            f"malformed {imp.name}: {type(exc).__name__}: {exc}", file=src.file
+        ) from None
 
 
 def select_animation(names: list[str], wanted: str | None, *, file: str) -> list[str]:

@@ -27,17 +27,14 @@ and everything else is resampled at the frame rate.
 from __future__ import annotations
 
 import base64
-import json
 import math
-import struct
 import urllib.parse
-from pathlib import Path
 
 import numpy as np
 
 from ccm_cli import tol
 from ccm_cli.errors import InputError
-from ccm_cli.importers import ImportResult, key, select_animation
+from ccm_cli.importers import Importer, ImportResult, key, select_animation
 from ccm_cli.importers.mesh import (
     clean,
     decompose2,
@@ -49,6 +46,7 @@ from ccm_cli.importers.mesh import (
     unwrap_degrees,
     wrap_degrees,
 )
+from ccm_cli.importers.source import Source
 
 _DTYPE = {
     5120: np.int8,
@@ -67,48 +65,25 @@ _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "M
 
 
 class Document:
-    """A parsed glTF: the JSON and its buffers, with typed accessor reads."""
+    """A parsed glTF: the JSON and its buffers, with typed accessor reads.
 
-    def __init__(self, path: Path, *, binary: bool):
-        self.path = path
-        self.file = str(path)
-        raw = path.read_bytes()
-        bin_chunk = None
-        if binary:
-            text, bin_chunk = self._glb(raw)
-        else:
-            text = raw
-        try:
-            self.json = json.loads(text.decode("utf-8-sig"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"not valid glTF JSON: {exc}", file=self.file) from None
-        if not isinstance(self.json, dict) or "asset" not in self.json:
+    Parameters
+    ----------
+    source : the file imported (buffers' relative URIs are relative to it)
+    doc : its JSON value
+    bin_chunk : a .glb's BIN chunk, which a buffer without a uri refers to
+    """
+
+    def __init__(self, source: Source, doc, *, bin_chunk: bytes | None = None):
+        self.path = source.path
+        self.file = source.file
+        self.json = doc
+        if not isinstance(doc, dict) or not isinstance(doc.get("asset"), dict):
             raise InputError("not a glTF file (no 'asset' object)", file=self.file)
-        version = str(self.json["asset"].get("version", ""))
+        version = str(doc["asset"].get("version", ""))
         if not version.startswith("2."):
             raise InputError(f"glTF version {version!r}, expected 2.x", file=self.file)
         self.buffers = [self._buffer(i, b, bin_chunk) for i, b in enumerate(self.get("buffers"))]
-
-    def _glb(self, raw: bytes) -> tuple[bytes, bytes | None]:
-        if len(raw) < 20:
-            raise InputError("truncated .glb header", file=self.file)
-        magic, version, length = struct.unpack_from("<4sII", raw, 0)
-        if version != 2:
-            raise InputError(f"GLB container version {version}, expected 2", file=self.file)
-        pos, text, binary = 12, None, None
-        while pos + 8 <= min(length, len(raw)):
-            size, kind = struct.unpack_from("<II", raw, pos)
-            chunk = raw[pos + 8 : pos + 8 + size]
-            if len(chunk) != size:
-                raise InputError("truncated .glb chunk", file=self.file)
-            if kind == 0x4E4F534A and text is None:
-                text = chunk
-            elif kind == 0x004E4942 and binary is None:
-                binary = chunk
-            pos += 8 + size
-        if text is None:
-            raise InputError(".glb without a JSON chunk", file=self.file)
-        return text, binary
 
     def _buffer(self, i: int, buf: dict, bin_chunk: bytes | None) -> bytes:
         uri = buf.get("uri")
@@ -683,9 +658,20 @@ def _constant_offset(skin: _Skin, k: int, path: str, size: float):
     return None
 
 
-def import_gltf(path: Path, *, binary: bool, animation=None, fps=None) -> ImportResult:
-    """Import a glTF 2.0 file (see the module docstring)."""
-    doc = Document(path, binary=binary)
+def detect(source: Source) -> bool:
+    doc = source.json_object()
+    return doc is not None and isinstance(doc.get("asset"), dict)
+
+
+def import_gltf(source: Source, *, animation=None, fps=None) -> ImportResult:
+    """Import a ``.gltf`` file (see the module docstring)."""
+    doc = Document(source, source.json("glTF JSON"))
+    return import_document(doc, animation, fps)
+
+
+def import_document(doc: Document, animation=None, fps=None) -> ImportResult:
+    """Import a glTF document, read from a ``.gltf`` or a ``.glb``."""
+    path = doc.path
     warnings: list[str] = []
     nodes = Nodes(doc)
     order = nodes.order()
@@ -868,3 +854,6 @@ def _animation(doc, skin, anim, a_index, name, fps, size, warnings) -> dict:
         "duration": clean(duration),
         "tracks": tracks,
     }
+
+
+IMPORTER = Importer("glTF 2.0 JSON", (".gltf",), detect, import_gltf)

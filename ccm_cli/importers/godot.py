@@ -18,13 +18,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from ccm_cli import tol
 from ccm_cli.errors import InputError
-from ccm_cli.importers import ImportResult, key, select_animation
+from ccm_cli.importers import Importer, ImportResult, key, select_animation
 from ccm_cli.importers.mesh import (
     clean,
     decompose2,
@@ -37,6 +36,7 @@ from ccm_cli.importers.mesh import (
     unwrap_degrees,
     wrap_degrees,
 )
+from ccm_cli.importers.source import Source
 from ccm_cli.importers.tscn import Ctor, parse
 
 MIRROR = np.diag([1.0, -1.0, 1.0])
@@ -93,13 +93,9 @@ class Scene:
     """The nodes of a scene by path (a tuple of names; the root is ``()``)
     and its sub-resources by id."""
 
-    def __init__(self, path: Path):
-        self.file = str(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError as exc:
-            raise InputError(f"not a text scene: {exc}", file=self.file) from None
-        self.sections = parse(text, file=self.file)
+    def __init__(self, source: Source):
+        self.file = source.file
+        self.sections = parse(source.text("a text scene"), file=self.file)
         self.sub = {s.attrs.get("id"): s for s in self.sections if s.tag == "sub_resource"}
         self.nodes: dict[tuple, dict] = {}
         self.order: list[tuple] = []
@@ -214,9 +210,14 @@ def _cubic_in_time(a, b, pre, post, w, to_t, pre_t, post_t):
     return lerp(b1, b2, 0.5 if to_t == 0 else t / to_t)
 
 
-def import_tscn(path: Path, *, animation=None, fps=None) -> ImportResult:
+def detect(source: Source) -> bool:
+    return source.starts_with(b"[gd_scene")
+
+
+def import_tscn(source: Source, *, animation=None, fps=None) -> ImportResult:
     """Import a Godot 4 ``.tscn`` scene (see the module docstring)."""
-    scene = Scene(path)
+    path = source.path
+    scene = Scene(source)
     warnings: list[str] = []
     skeleton = _skeleton(scene, warnings)
     bones = _bone_docs(scene, skeleton)
@@ -711,3 +712,6 @@ def _edge(x, t, v):
     i = int(np.clip(np.searchsorted(t, x, side="right") - 1, 0, len(t) - 2))
     c = (x - t[i]) / (t[i + 1] - t[i]) if t[i + 1] > t[i] else 0.0
     return np.asarray(v[i]) + c * (np.asarray(v[i + 1]) - np.asarray(v[i]))
+
+
+IMPORTER = Importer("Godot 4 text scene", (".tscn",), detect, import_tscn)
