@@ -223,7 +223,6 @@ def write_result(result: ImportResult, out_dir, *, source=None) -> list[Path]:
     """
     validate(result)
     out = Path(out_dir)
-    files.make_folder(out)
     targets = [(out / f"{result.name}.rig.json", result.rig)]
     targets += [
         (out / f"{result.name}.{stem}.anim.json", doc) for stem, doc in result.animations.items()
@@ -234,6 +233,8 @@ def write_result(result: ImportResult, out_dir, *, source=None) -> list[Path]:
             if path.resolve() == src:
                 raise UsageError(f"{path}: would overwrite the source file")
     texts = [(path, dumps(doc)) for path, doc in targets]
+    files.make_folder(out)
     for path, text in texts:
+        # A temporary beside the target, renamed into place, with the user's umask.
         files.atomic_write(path, text.encode("utf-8"))
     return [path for path, _ in texts]

@@ -26,13 +26,11 @@ and everything else is resampled at the frame rate.
 
 from __future__ import annotations
 
-import base64
 import math
-import urllib.parse
 
 import numpy as np
 
-from ccm_cli import tol
+from ccm_cli import limits, tol
 from ccm_cli.errors import InputError
 from ccm_cli.importers import Importer, ImportResult, key, select_animation
 from ccm_cli.importers.mesh import (
@@ -46,7 +44,13 @@ from ccm_cli.importers.mesh import (
     unwrap_degrees,
     wrap_degrees,
 )
-from ccm_cli.importers.source import Source
+from ccm_cli.importers.source import (
+    Source,
+    decode_data_uri,
+    limit_bytes,
+    read_relative,
+    short,
+)
 
 _DTYPE = {
     5120: np.int8,
@@ -75,6 +79,7 @@ class Document:
     """
 
     def __init__(self, source: Source, doc, *, bin_chunk: bytes | None = None):
+        self.source = source
         self.path = source.path
         self.file = source.file
         self.json = doc
@@ -92,21 +97,9 @@ class Document:
             if bin_chunk is None:
                 raise InputError(f"{where}: no uri and no GLB binary chunk", file=self.file)
             return bin_chunk
-        if uri.startswith("data:"):
-            head, _, data = uri.partition(",")
-            if not head.endswith(";base64"):
-                raise InputError(f"{where}: data URI is not base64", file=self.file)
-            try:
-                return base64.b64decode(data, validate=True)
-            except ValueError as exc:
-                raise InputError(f"{where}: bad base64 data: {exc}", file=self.file) from None
-        target = self.path.parent / urllib.parse.unquote(uri)
-        try:
-            return target.read_bytes()
-        except OSError as exc:
-            raise InputError(
-                f"{where}: cannot read {uri!r}: {exc.strerror or exc}", file=self.file
-            ) from None
+        if isinstance(uri, str) and uri.startswith("data:"):
+            return decode_data_uri(uri, file=self.file, what=where)
+        return read_relative(self.source, uri, what=where)
 
     def get(self, name: str) -> list:
         value = self.json.get(name, [])
@@ -122,26 +115,29 @@ class Document:
 
     def accessor(self, index: int) -> np.ndarray:
         """Accessor ``index`` as a float64 (count, components) array
-        (normalized integers scaled to [0, 1] / [-1, 1])."""
-        acc = self.item("accessors", index)
-        where = f"accessors[{index}]"
-        try:
-            ctype, count, ncomp = acc["componentType"], int(acc["count"]), _NCOMP[acc["type"]]
-            dtype = np.dtype(_DTYPE[ctype]).newbyteorder("<")
-        except KeyError as exc:
-            raise InputError(f"{where}: missing or unknown {exc}", file=self.file) from None
-        if acc["type"] in ("MAT2", "MAT3") and dtype.itemsize < 4:
+        (normalized integers scaled to [0, 1] / [-1, 1]).
+
+        Its offsets, count and stride are checked against its buffer view and
+        buffer before anything is allocated, so that a count of 10**12 is
+        refused at once rather than tried."""
+        return self._read(self.item("accessors", index), f"accessors[{index}]")
+
+    def _read(self, acc: dict, where: str) -> np.ndarray:
+        ctype, kind = acc.get("componentType"), acc.get("type")
+        if ctype not in _DTYPE or kind not in _NCOMP:
+            what = "componentType" if ctype not in _DTYPE else "type"
+            raise InputError(
+                f"{where}: missing or unknown {what} {acc.get(what)!r}", file=self.file
+            )
+        dtype = np.dtype(_DTYPE[ctype]).newbyteorder("<")
+        ncomp = _NCOMP[kind]
+        if kind in ("MAT2", "MAT3") and dtype.itemsize < 4:
             raise InputError(f"{where}: padded small-integer matrices unsupported", file=self.file)
-        out = np.zeros((count, ncomp), dtype=np.float64)
+        count = self._whole(acc.get("count"), f"{where}.count")
+        elem = dtype.itemsize * ncomp
         if "bufferView" in acc:
-            view = self.item("bufferViews", acc["bufferView"])
-            data = self.buffers[view["buffer"]]
-            start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-            elem = dtype.itemsize * ncomp
-            stride = view.get("byteStride") or elem
-            end = start + stride * (count - 1) + elem if count else start
-            if end > len(data) or end > view.get("byteOffset", 0) + view["byteLength"]:
-                raise InputError(f"{where}: reads past its buffer view", file=self.file)
+            data, start, stride = self._span(acc, where, count, elem)
+            out = np.empty((count, ncomp), dtype=np.float64)
             for c in range(ncomp):
                 out[:, c] = np.ndarray(
                     (count,),
@@ -150,38 +146,101 @@ class Document:
                     offset=start + c * dtype.itemsize,
                     strides=(stride,),
                 )
+        else:
+            # Zeros (and perhaps sparse values): no buffer bounds the count, so
+            # the file size limit does, as if the zeros were stored.
+            if count * elem > limit_bytes():
+                size = f"{count * elem / 1e6:.4g} MB of zeros"
+                raise InputError(
+                    f"{where}: count {count} without a buffer view: "
+                    + limits.FILE_MB.message(None, shown=size),
+                    file=self.file,
+                )
+            out = np.zeros((count, ncomp), dtype=np.float64)
         sparse = acc.get("sparse")
         if sparse:
-            n = int(sparse["count"])
-            idx_acc = {
-                "bufferView": sparse["indices"]["bufferView"],
-                "byteOffset": sparse["indices"].get("byteOffset", 0),
-                "componentType": sparse["indices"]["componentType"],
-                "count": n,
-                "type": "SCALAR",
-            }
-            val_acc = {
-                "bufferView": sparse["values"]["bufferView"],
-                "byteOffset": sparse["values"].get("byteOffset", 0),
-                "componentType": ctype,
-                "count": n,
-                "type": acc["type"],
-            }
-            accessors = self.get("accessors")
-            accessors.extend([idx_acc, val_acc])
-            try:
-                idx = self.accessor(len(accessors) - 2)[:, 0].astype(np.int64)
-                val = self.accessor(len(accessors) - 1)
-            finally:
-                del accessors[-2:]
-            if acc.get("normalized") and ctype in _NORM:
-                val = val * _NORM[ctype]  # undone below with the rest
-            out[idx] = val
+            out = self._sparse(sparse, out, where, ctype, kind)
         if acc.get("normalized") and ctype in _NORM:
             out = np.maximum(out / _NORM[ctype], -1.0)
         if not np.all(np.isfinite(out)):
             raise InputError(f"{where}: not finite", file=self.file)
         return out
+
+    def _sparse(self, sparse: dict, out: np.ndarray, where: str, ctype, kind) -> np.ndarray:
+        """A copy of ``out`` with a sparse accessor's values substituted (raw
+        integers, as ``out`` holds them: normalization comes after)."""
+        n = self._whole(sparse.get("count"), f"{where}.sparse.count")
+        if n > len(out):
+            raise InputError(
+                f"{where}.sparse.count: {n}, more than the accessor's count {len(out)}",
+                file=self.file,
+            )
+        indices, values = sparse["indices"], sparse["values"]
+        if indices.get("componentType") not in (5121, 5123, 5125):
+            raise InputError(
+                f"{where}.sparse.indices: componentType {indices.get('componentType')!r}, "
+                "expected an unsigned integer type",
+                file=self.file,
+            )
+        part = {"count": n, "type": "SCALAR", "componentType": indices["componentType"]}
+        part |= {"bufferView": indices["bufferView"], "byteOffset": indices.get("byteOffset", 0)}
+        idx = self._read(part, f"{where}.sparse.indices")[:, 0].astype(np.int64)
+        if idx.size and idx.max() >= len(out):
+            raise InputError(
+                f"{where}.sparse.indices: index {idx.max()} past the count {len(out)}",
+                file=self.file,
+            )
+        part = {"count": n, "type": kind, "componentType": ctype}
+        part |= {"bufferView": values["bufferView"], "byteOffset": values.get("byteOffset", 0)}
+        out = out.copy()
+        out[idx] = self._read(part, f"{where}.sparse.values")
+        return out
+
+    def _span(self, acc: dict, where: str, count: int, elem: int) -> tuple[bytes, int, int]:
+        """The buffer of an accessor's elements, the first one's byte offset in
+        it and the stride, checked: the elements lie within the buffer view, and
+        the view within its buffer."""
+        index = acc["bufferView"]
+        view = self.item("bufferViews", index)
+        at = f"bufferViews[{index}]"
+        b = view.get("buffer")
+        if isinstance(b, bool) or not isinstance(b, int) or not 0 <= b < len(self.buffers):
+            raise InputError(f"{at}.buffer: no such buffer {short(repr(b))}", file=self.file)
+        data = self.buffers[b]
+        view_start = self._whole(view.get("byteOffset", 0), f"{at}.byteOffset")
+        view_length = self._whole(view.get("byteLength"), f"{at}.byteLength")
+        if view_start + view_length > len(data):
+            raise InputError(
+                f"{at}: bytes {view_start} to {view_start + view_length}, past the end of "
+                f"buffers[{b}] ({len(data)} bytes)",
+                file=self.file,
+            )
+        offset = self._whole(acc.get("byteOffset", 0), f"{where}.byteOffset")
+        stride = view.get("byteStride") or elem
+        stride = self._whole(stride, f"{at}.byteStride")
+        if stride < elem:
+            raise InputError(
+                f"{at}.byteStride: {stride}, less than an element of {where} ({elem} bytes)",
+                file=self.file,
+            )
+        end = offset + (stride * (count - 1) + elem if count else 0)
+        if end > view_length:
+            raise InputError(
+                f"{where}: reads past its buffer view ({count} elements of {elem} bytes, "
+                f"{stride} apart, from byte {offset}: to byte {end} of {view_length})",
+                file=self.file,
+            )
+        return data, view_start + offset, stride
+
+    def _whole(self, value, where: str) -> int:
+        """``value`` as an int >= 0 (a whole float too), else an error at ``where``."""
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise InputError(
+                f"{where}: {short(repr(value))}, expected a whole number >= 0", file=self.file
+            )
+        return value
 
 
 # ---------------------------------------------------------------------------
@@ -215,11 +274,49 @@ class Nodes:
         self.doc = doc
         self.nodes = doc.get("nodes")
         self.parent: dict[int, int] = {}
-        for i, node in enumerate(self.nodes):
-            for c in node.get("children", []):
-                if c in self.parent or not 0 <= c < len(self.nodes):
-                    raise InputError(f"nodes[{i}]: bad child {c}", file=doc.file)
+        for i in range(len(self.nodes)):
+            for c in self.children(i):
+                if c in self.parent:
+                    raise InputError(
+                        f"nodes[{c}] is a child of both nodes[{self.parent[c]}] and nodes[{i}]; "
+                        "glTF nodes form trees",
+                        file=doc.file,
+                    )
                 self.parent[c] = i
+        self._check_acyclic()
+
+    def children(self, i: int) -> list[int]:
+        """The indices of node ``i``'s children, checked."""
+        kids = self.nodes[i].get("children", [])
+        if not isinstance(kids, list):
+            raise InputError(f"nodes[{i}].children: expected an array", file=self.doc.file)
+        for c in kids:
+            if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c < len(self.nodes):
+                raise InputError(f"nodes[{i}]: bad child {short(repr(c))}", file=self.doc.file)
+        return kids
+
+    def _check_acyclic(self) -> None:
+        # With one parent each, a cycle is a loop of parent links; walking up
+        # from every node, each visited once, finds it (else every walk up the
+        # tree, and the depth-first order, would go round for ever).
+        done: set[int] = set()
+        for start in range(len(self.nodes)):
+            path: list[int] = []
+            on_path: set[int] = set()
+            i = start
+            while i is not None and i not in done:
+                if i in on_path:
+                    loop = path[path.index(i) :][::-1]  # parent -> child
+                    loop.append(loop[0])
+                    shown = " -> ".join(f"nodes[{j}]" for j in loop[:6])
+                    more = " -> ..." if len(loop) > 6 else ""
+                    raise InputError(
+                        f"the node hierarchy has a cycle: {shown}{more}", file=self.doc.file
+                    )
+                path.append(i)
+                on_path.add(i)
+                i = self.parent.get(i)
+            done.update(path)
 
     def trs(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         node = self.nodes[i]
@@ -255,17 +352,22 @@ class Nodes:
 
     def order(self) -> list[int]:
         """Nodes of the default scene (or all roots), depth first."""
-        scenes = self.doc.get("scenes")
-        if scenes:
-            scene = scenes[self.doc.json.get("scene", 0) if "scene" in self.doc.json else 0]
+        if self.doc.get("scenes"):
+            scene = self.doc.item("scenes", self.doc.json.get("scene", 0))
             roots = list(scene.get("nodes", []))
+            for r in roots:
+                if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r < len(self.nodes):
+                    raise InputError(f"scene: no such node {short(repr(r))}", file=self.doc.file)
         else:
             roots = [i for i in range(len(self.nodes)) if i not in self.parent]
-        out, stack = [], list(reversed(roots))
+        out, seen, stack = [], set(), list(reversed(roots))
         while stack:
             i = stack.pop()
+            if i in seen:  # a root listed twice, or a root below another one
+                continue
+            seen.add(i)
             out.append(i)
-            stack.extend(reversed(self.nodes[i].get("children", [])))
+            stack.extend(reversed(self.children(i)))
         return out
 
 

@@ -10,6 +10,7 @@ import re
 from dataclasses import dataclass, field
 
 from ccm_cli.errors import InputError
+from ccm_cli.importers.source import MAX_NESTING, too_deep
 
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?)")
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -37,6 +38,7 @@ class Section:
 class _Parser:
     def __init__(self, text: str, file: str):
         self.s, self.i, self.file = text, 0, file
+        self.depth = 0  # arrays, dictionaries and constructors open around self.i
 
     def error(self, msg: str):
         line = self.s.count("\n", 0, self.i) + 1
@@ -89,12 +91,14 @@ class _Parser:
         if c == "[":
             return self.items("]")
         if c == "{":
+            self.enter()
             self.i += 1
             out = {}
             while True:
                 self.ws()
                 if s.startswith("}", self.i):
                     self.i += 1
+                    self.depth -= 1
                     return out
                 k = self.value()
                 self.ws()
@@ -134,13 +138,21 @@ class _Parser:
             self.error(f"unexpected word {word!r}")
         self.error(f"unexpected character {c!r}")
 
+    def enter(self) -> None:
+        """One level deeper; refused past `MAX_NESTING` (the parser recurses)."""
+        self.depth += 1
+        if self.depth > MAX_NESTING:
+            self.error(too_deep("values"))
+
     def items(self, close: str) -> list:
+        self.enter()
         self.i += 1
         out = []
         while True:
             self.ws()
             if self.s.startswith(close, self.i):
                 self.i += 1
+                self.depth -= 1
                 return out
             out.append(self.value())
             self.ws()
