@@ -370,6 +370,31 @@ def test_nesting_within_the_limit_is_read(tmp_path):
 
 
 # ---------------------------------------------------------------------------
+# Animations: long spans are refused before they are resampled.
+
+
+def test_key_times_spanning_too_many_frames(tmp_path):
+    doc, blob = tiny_gltf()
+    blob = bytearray(blob)
+    view = doc["bufferViews"][doc["accessors"][9]["bufferView"]]
+    struct.pack_into("<f", blob, view["byteOffset"] + 4, 1e30)  # CUBICSPLINE times [0, 1e30]
+    src = tmp_path / "long.gltf"
+    src.write_text(json.dumps(_embedded(doc, bytes(blob))))
+    assert_refused(
+        tmp_path, src, r"animation 'bend': keys over 1e\+30 s at 24 fps: .*CCM_MAX_FRAMES"
+    )
+
+
+def test_sparse_godot_track_numbers_are_not_counted_through(tmp_path):
+    src = tmp_path / "tracks.tscn"
+    text = TINY_TSCN.read_text().replace("tracks/1/", "tracks/1000000000/")
+    src.write_text(text)
+    status, err = run_import(src, tmp_path / "out")
+    assert status == 0, err
+    assert (tmp_path / "out" / "tracks.wave.anim.json").exists()
+
+
+# ---------------------------------------------------------------------------
 # What an import writes.
 
 

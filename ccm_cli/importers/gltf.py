@@ -34,6 +34,7 @@ from ccm_cli import limits, tol
 from ccm_cli.errors import InputError
 from ccm_cli.importers import Importer, ImportResult, key, select_animation
 from ccm_cli.importers.mesh import (
+    check_frames,
     clean,
     decompose2,
     detect_fps,
@@ -929,6 +930,7 @@ def _animation(doc, skin, anim, a_index, name, fps, size, warnings) -> dict:
             + ", ".join(sorted(ignored))
         )
     rate = fps if fps is not None else detect_fps(all_times)
+    check_frames([duration, *all_times], rate, file=doc.file, what=f"animation {name!r}")
     resampled: set[str] = set()
     tracks: dict[str, dict] = {}
     for k, bone in enumerate(skin.names):

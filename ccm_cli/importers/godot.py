@@ -25,6 +25,7 @@ from ccm_cli import tol
 from ccm_cli.errors import InputError
 from ccm_cli.importers import Importer, ImportResult, key, select_animation
 from ccm_cli.importers.mesh import (
+    check_frames,
     clean,
     decompose2,
     detect_fps,
@@ -546,14 +547,16 @@ def _animation(scene: Scene, skeleton: _Skeleton, name, sec, root, fps, warnings
     props = sec.props
     length = float(props.get("length", 1.0))
     loop = int(props.get("loop_mode", 0)) != 0
-    count = 1 + max(
-        [int(k.split("/")[1]) for k in props if k.startswith("tracks/") and k.count("/") >= 2],
-        default=-1,
-    )
+    groups: dict[int, dict] = {}  # track index -> its properties
+    for k, v in props.items():
+        head, _, rest = k.partition("/")
+        number, _, prop = rest.partition("/")
+        if head == "tracks" and prop and number.isascii() and number.isdigit():
+            groups.setdefault(int(number), {})[prop] = v
     ignored, channels = [], {}
     all_times = [length]
-    for i in range(count):
-        g = {k.split("/", 2)[2]: v for k, v in props.items() if k.startswith(f"tracks/{i}/")}
+    for i in sorted(groups):
+        g = groups[i]
         kind = g.get("type", "value")
         tpath = g.get("path")
         tpath = tpath.args[0] if isinstance(tpath, Ctor) else str(tpath)
@@ -611,6 +614,7 @@ def _animation(scene: Scene, skeleton: _Skeleton, name, sec, root, fps, warnings
         rate = float(round(1 / float(step_prop)))
     else:
         rate = detect_fps(all_times)
+    check_frames(all_times, rate, file=scene.file, what=f"animation {name!r}")
     tracks: dict[str, dict] = {}
     resampled = False
     for k, bone in enumerate(names):

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ccm_cli import tol
+from ccm_cli import limits, tol
 from ccm_cli.errors import InputError
 
 #: Digits kept in written numbers: far below any tolerance the tests use, and
@@ -280,3 +280,15 @@ def detect_fps(times, *, default: float = 24.0) -> float:
         if all(abs(t * fps - round(t * fps)) < tol.FPS_GRID for t in times):
             return fps
     return default
+
+
+def check_frames(times, fps: float, *, file: str, what: str) -> None:
+    """Refuse an animation whose key times span more frames at ``fps`` than
+    ``CCM_MAX_FRAMES`` allows, before any of it is resampled on that grid."""
+    span = max(times) - min(0.0, *times)
+    frames = span * fps
+    if limits.FRAMES.exceeded(frames):
+        raise InputError(
+            f"{what}: keys over {span:.6g} s at {fps:g} fps: " + limits.FRAMES.message(frames),
+            file=file,
+        )
