@@ -114,8 +114,9 @@ def detect(source: Source) -> Importer:
                     file=source.file,
                 )
             return imp
-    # Content that is not recognisable at all (not even JSON, say) is left to
-    # the importer its extension names, which says what is wrong with it.
+    # Content that no detector knows, in a file whose extension names a format,
+    # is left to that importer, which says what is wrong with it ("not valid
+    # glTF JSON", "no [gd_scene] header") better than a list of formats would.
     suffix = source.path.suffix.lower()
     for imp in importers():
         if imp.load is not None and suffix in imp.extensions:

@@ -134,13 +134,10 @@ def nested_too_deep(data: bytes) -> bool:
     """Whether JSON text nests arrays and objects deeper than `MAX_NESTING`,
     found without parsing it (strings removed, then a running count of
     brackets, a chunk at a time)."""
-    bare = _JSON_STRING.sub(b"", data)
+    bare = np.frombuffer(_JSON_STRING.sub(b"", data), dtype=np.uint8)
     depth = 0
     for start in range(0, len(bare), _CHUNK):
-        chunk = np.frombuffer(
-            bare, dtype=np.uint8, count=min(_CHUNK, len(bare) - start), offset=start
-        )
-        levels = depth + np.cumsum(_DEPTH_STEP[chunk])
+        levels = depth + np.cumsum(_DEPTH_STEP[bare[start : start + _CHUNK]])
         if levels.max() > MAX_NESTING:
             return True
         depth = int(levels[-1])
