@@ -26,19 +26,15 @@ and everything else is resampled at the frame rate.
 
 from __future__ import annotations
 
-import base64
-import json
 import math
-import struct
-import urllib.parse
-from pathlib import Path
 
 import numpy as np
 
+from ccm_cli import limits, tol
 from ccm_cli.errors import InputError
-from ccm_cli.importers import ImportResult, key, select_animation
+from ccm_cli.importers import Importer, ImportResult, key, select_animation
 from ccm_cli.importers.mesh import (
-    SKEW,
+    check_frames,
     clean,
     decompose2,
     detect_fps,
@@ -48,6 +44,13 @@ from ccm_cli.importers.mesh import (
     unique_names,
     unwrap_degrees,
     wrap_degrees,
+)
+from ccm_cli.importers.source import (
+    Source,
+    decode_data_uri,
+    limit_bytes,
+    read_relative,
+    short,
 )
 
 _DTYPE = {
@@ -60,10 +63,6 @@ _DTYPE = {
 }
 _NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-#: Relative out-of-plane distance (to the mesh's size) that still counts as planar.
-PLANAR = 1e-6
-#: Out-of-plane part of a joint's frame (relative) that still counts as in-plane.
-IN_PLANE = 1e-6
 
 
 # ---------------------------------------------------------------------------
@@ -71,48 +70,26 @@ IN_PLANE = 1e-6
 
 
 class Document:
-    """A parsed glTF: the JSON and its buffers, with typed accessor reads."""
+    """A parsed glTF: the JSON and its buffers, with typed accessor reads.
 
-    def __init__(self, path: Path, *, binary: bool):
-        self.path = path
-        self.file = str(path)
-        raw = path.read_bytes()
-        bin_chunk = None
-        if binary:
-            text, bin_chunk = self._glb(raw)
-        else:
-            text = raw
-        try:
-            self.json = json.loads(text.decode("utf-8-sig"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"not valid glTF JSON: {exc}", file=self.file) from None
-        if not isinstance(self.json, dict) or "asset" not in self.json:
+    Parameters
+    ----------
+    source : the file imported (buffers' relative URIs are relative to it)
+    doc : its JSON value
+    bin_chunk : a .glb's BIN chunk, which a buffer without a uri refers to
+    """
+
+    def __init__(self, source: Source, doc, *, bin_chunk: bytes | None = None):
+        self.source = source
+        self.path = source.path
+        self.file = source.file
+        self.json = doc
+        if not isinstance(doc, dict) or not isinstance(doc.get("asset"), dict):
             raise InputError("not a glTF file (no 'asset' object)", file=self.file)
-        version = str(self.json["asset"].get("version", ""))
+        version = str(doc["asset"].get("version", ""))
         if not version.startswith("2."):
             raise InputError(f"glTF version {version!r}, expected 2.x", file=self.file)
         self.buffers = [self._buffer(i, b, bin_chunk) for i, b in enumerate(self.get("buffers"))]
-
-    def _glb(self, raw: bytes) -> tuple[bytes, bytes | None]:
-        if len(raw) < 20:
-            raise InputError("truncated .glb header", file=self.file)
-        magic, version, length = struct.unpack_from("<4sII", raw, 0)
-        if version != 2:
-            raise InputError(f"GLB container version {version}, expected 2", file=self.file)
-        pos, text, binary = 12, None, None
-        while pos + 8 <= min(length, len(raw)):
-            size, kind = struct.unpack_from("<II", raw, pos)
-            chunk = raw[pos + 8 : pos + 8 + size]
-            if len(chunk) != size:
-                raise InputError("truncated .glb chunk", file=self.file)
-            if kind == 0x4E4F534A and text is None:
-                text = chunk
-            elif kind == 0x004E4942 and binary is None:
-                binary = chunk
-            pos += 8 + size
-        if text is None:
-            raise InputError(".glb without a JSON chunk", file=self.file)
-        return text, binary
 
     def _buffer(self, i: int, buf: dict, bin_chunk: bytes | None) -> bytes:
         uri = buf.get("uri")
@@ -121,21 +98,9 @@ class Document:
             if bin_chunk is None:
                 raise InputError(f"{where}: no uri and no GLB binary chunk", file=self.file)
             return bin_chunk
-        if uri.startswith("data:"):
-            head, _, data = uri.partition(",")
-            if not head.endswith(";base64"):
-                raise InputError(f"{where}: data URI is not base64", file=self.file)
-            try:
-                return base64.b64decode(data, validate=True)
-            except ValueError as exc:
-                raise InputError(f"{where}: bad base64 data: {exc}", file=self.file) from None
-        target = self.path.parent / urllib.parse.unquote(uri)
-        try:
-            return target.read_bytes()
-        except OSError as exc:
-            raise InputError(
-                f"{where}: cannot read {uri!r}: {exc.strerror or exc}", file=self.file
-            ) from None
+        if isinstance(uri, str) and uri.startswith("data:"):
+            return decode_data_uri(uri, file=self.file, what=where)
+        return read_relative(self.source, uri, what=where)
 
     def get(self, name: str) -> list:
         value = self.json.get(name, [])
@@ -151,26 +116,29 @@ class Document:
 
     def accessor(self, index: int) -> np.ndarray:
         """Accessor ``index`` as a float64 (count, components) array
-        (normalized integers scaled to [0, 1] / [-1, 1])."""
-        acc = self.item("accessors", index)
-        where = f"accessors[{index}]"
-        try:
-            ctype, count, ncomp = acc["componentType"], int(acc["count"]), _NCOMP[acc["type"]]
-            dtype = np.dtype(_DTYPE[ctype]).newbyteorder("<")
-        except KeyError as exc:
-            raise InputError(f"{where}: missing or unknown {exc}", file=self.file) from None
-        if acc["type"] in ("MAT2", "MAT3") and dtype.itemsize < 4:
+        (normalized integers scaled to [0, 1] / [-1, 1]).
+
+        Its offsets, count and stride are checked against its buffer view and
+        buffer before anything is allocated, so that a count of 10**12 is
+        refused at once rather than tried."""
+        return self._read(self.item("accessors", index), f"accessors[{index}]")
+
+    def _read(self, acc: dict, where: str) -> np.ndarray:
+        ctype, kind = acc.get("componentType"), acc.get("type")
+        if ctype not in _DTYPE or kind not in _NCOMP:
+            what = "componentType" if ctype not in _DTYPE else "type"
+            raise InputError(
+                f"{where}: missing or unknown {what} {acc.get(what)!r}", file=self.file
+            )
+        dtype = np.dtype(_DTYPE[ctype]).newbyteorder("<")
+        ncomp = _NCOMP[kind]
+        if kind in ("MAT2", "MAT3") and dtype.itemsize < 4:
             raise InputError(f"{where}: padded small-integer matrices unsupported", file=self.file)
-        out = np.zeros((count, ncomp), dtype=np.float64)
+        count = self._whole(acc.get("count"), f"{where}.count")
+        elem = dtype.itemsize * ncomp
         if "bufferView" in acc:
-            view = self.item("bufferViews", acc["bufferView"])
-            data = self.buffers[view["buffer"]]
-            start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-            elem = dtype.itemsize * ncomp
-            stride = view.get("byteStride") or elem
-            end = start + stride * (count - 1) + elem if count else start
-            if end > len(data) or end > view.get("byteOffset", 0) + view["byteLength"]:
-                raise InputError(f"{where}: reads past its buffer view", file=self.file)
+            data, start, stride = self._span(acc, where, count, elem)
+            out = np.empty((count, ncomp), dtype=np.float64)
             for c in range(ncomp):
                 out[:, c] = np.ndarray(
                     (count,),
@@ -179,38 +147,101 @@ class Document:
                     offset=start + c * dtype.itemsize,
                     strides=(stride,),
                 )
+        else:
+            # Zeros (and perhaps sparse values): no buffer bounds the count, so
+            # the file size limit does, as if the zeros were stored.
+            if count * elem > limit_bytes():
+                size = f"{count * elem / 1e6:.4g} MB of zeros"
+                raise InputError(
+                    f"{where}: count {count} without a buffer view: "
+                    + limits.FILE_MB.message(None, shown=size),
+                    file=self.file,
+                )
+            out = np.zeros((count, ncomp), dtype=np.float64)
         sparse = acc.get("sparse")
         if sparse:
-            n = int(sparse["count"])
-            idx_acc = {
-                "bufferView": sparse["indices"]["bufferView"],
-                "byteOffset": sparse["indices"].get("byteOffset", 0),
-                "componentType": sparse["indices"]["componentType"],
-                "count": n,
-                "type": "SCALAR",
-            }
-            val_acc = {
-                "bufferView": sparse["values"]["bufferView"],
-                "byteOffset": sparse["values"].get("byteOffset", 0),
-                "componentType": ctype,
-                "count": n,
-                "type": acc["type"],
-            }
-            accessors = self.get("accessors")
-            accessors.extend([idx_acc, val_acc])
-            try:
-                idx = self.accessor(len(accessors) - 2)[:, 0].astype(np.int64)
-                val = self.accessor(len(accessors) - 1)
-            finally:
-                del accessors[-2:]
-            if acc.get("normalized") and ctype in _NORM:
-                val = val * _NORM[ctype]  # undone below with the rest
-            out[idx] = val
+            out = self._sparse(sparse, out, where, ctype, kind)
         if acc.get("normalized") and ctype in _NORM:
             out = np.maximum(out / _NORM[ctype], -1.0)
         if not np.all(np.isfinite(out)):
             raise InputError(f"{where}: not finite", file=self.file)
         return out
+
+    def _sparse(self, sparse: dict, out: np.ndarray, where: str, ctype, kind) -> np.ndarray:
+        """A copy of ``out`` with a sparse accessor's values substituted (raw
+        integers, as ``out`` holds them: normalization comes after)."""
+        n = self._whole(sparse.get("count"), f"{where}.sparse.count")
+        if n > len(out):
+            raise InputError(
+                f"{where}.sparse.count: {n}, more than the accessor's count {len(out)}",
+                file=self.file,
+            )
+        indices, values = sparse["indices"], sparse["values"]
+        if indices.get("componentType") not in (5121, 5123, 5125):
+            raise InputError(
+                f"{where}.sparse.indices: componentType {indices.get('componentType')!r}, "
+                "expected an unsigned integer type",
+                file=self.file,
+            )
+        part = {"count": n, "type": "SCALAR", "componentType": indices["componentType"]}
+        part |= {"bufferView": indices["bufferView"], "byteOffset": indices.get("byteOffset", 0)}
+        idx = self._read(part, f"{where}.sparse.indices")[:, 0].astype(np.int64)
+        if idx.size and idx.max() >= len(out):
+            raise InputError(
+                f"{where}.sparse.indices: index {idx.max()} past the count {len(out)}",
+                file=self.file,
+            )
+        part = {"count": n, "type": kind, "componentType": ctype}
+        part |= {"bufferView": values["bufferView"], "byteOffset": values.get("byteOffset", 0)}
+        out = out.copy()
+        out[idx] = self._read(part, f"{where}.sparse.values")
+        return out
+
+    def _span(self, acc: dict, where: str, count: int, elem: int) -> tuple[bytes, int, int]:
+        """The buffer of an accessor's elements, the first one's byte offset in
+        it and the stride, checked: the elements lie within the buffer view, and
+        the view within its buffer."""
+        index = acc["bufferView"]
+        view = self.item("bufferViews", index)
+        at = f"bufferViews[{index}]"
+        b = view.get("buffer")
+        if isinstance(b, bool) or not isinstance(b, int) or not 0 <= b < len(self.buffers):
+            raise InputError(f"{at}.buffer: no such buffer {short(repr(b))}", file=self.file)
+        data = self.buffers[b]
+        view_start = self._whole(view.get("byteOffset", 0), f"{at}.byteOffset")
+        view_length = self._whole(view.get("byteLength"), f"{at}.byteLength")
+        if view_start + view_length > len(data):
+            raise InputError(
+                f"{at}: bytes {view_start} to {view_start + view_length}, past the end of "
+                f"buffers[{b}] ({len(data)} bytes)",
+                file=self.file,
+            )
+        offset = self._whole(acc.get("byteOffset", 0), f"{where}.byteOffset")
+        stride = view.get("byteStride") or elem
+        stride = self._whole(stride, f"{at}.byteStride")
+        if stride < elem:
+            raise InputError(
+                f"{at}.byteStride: {stride}, less than an element of {where} ({elem} bytes)",
+                file=self.file,
+            )
+        end = offset + (stride * (count - 1) + elem if count else 0)
+        if end > view_length:
+            raise InputError(
+                f"{where}: reads past its buffer view ({count} elements of {elem} bytes, "
+                f"{stride} apart, from byte {offset}: to byte {end} of {view_length})",
+                file=self.file,
+            )
+        return data, view_start + offset, stride
+
+    def _whole(self, value, where: str) -> int:
+        """``value`` as an int >= 0 (a whole float too), else an error at ``where``."""
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise InputError(
+                f"{where}: {short(repr(value))}, expected a whole number >= 0", file=self.file
+            )
+        return value
 
 
 # ---------------------------------------------------------------------------
@@ -244,11 +275,49 @@ class Nodes:
         self.doc = doc
         self.nodes = doc.get("nodes")
         self.parent: dict[int, int] = {}
-        for i, node in enumerate(self.nodes):
-            for c in node.get("children", []):
-                if c in self.parent or not 0 <= c < len(self.nodes):
-                    raise InputError(f"nodes[{i}]: bad child {c}", file=doc.file)
+        for i in range(len(self.nodes)):
+            for c in self.children(i):
+                if c in self.parent:
+                    raise InputError(
+                        f"nodes[{c}] is a child of both nodes[{self.parent[c]}] and nodes[{i}]; "
+                        "glTF nodes form trees",
+                        file=doc.file,
+                    )
                 self.parent[c] = i
+        self._check_acyclic()
+
+    def children(self, i: int) -> list[int]:
+        """The indices of node ``i``'s children, checked."""
+        kids = self.nodes[i].get("children", [])
+        if not isinstance(kids, list):
+            raise InputError(f"nodes[{i}].children: expected an array", file=self.doc.file)
+        for c in kids:
+            if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c < len(self.nodes):
+                raise InputError(f"nodes[{i}]: bad child {short(repr(c))}", file=self.doc.file)
+        return kids
+
+    def _check_acyclic(self) -> None:
+        # With one parent each, a cycle is a loop of parent links; walking up
+        # from every node, each visited once, finds it (else every walk up the
+        # tree, and the depth-first order, would go round for ever).
+        done: set[int] = set()
+        for start in range(len(self.nodes)):
+            path: list[int] = []
+            on_path: set[int] = set()
+            i = start
+            while i is not None and i not in done:
+                if i in on_path:
+                    loop = path[path.index(i) :][::-1]  # parent -> child
+                    loop.append(loop[0])
+                    shown = " -> ".join(f"nodes[{j}]" for j in loop[:6])
+                    more = " -> ..." if len(loop) > 6 else ""
+                    raise InputError(
+                        f"the node hierarchy has a cycle: {shown}{more}", file=self.doc.file
+                    )
+                path.append(i)
+                on_path.add(i)
+                i = self.parent.get(i)
+            done.update(path)
 
     def trs(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         node = self.nodes[i]
@@ -284,17 +353,22 @@ class Nodes:
 
     def order(self) -> list[int]:
         """Nodes of the default scene (or all roots), depth first."""
-        scenes = self.doc.get("scenes")
-        if scenes:
-            scene = scenes[self.doc.json.get("scene", 0) if "scene" in self.doc.json else 0]
+        if self.doc.get("scenes"):
+            scene = self.doc.item("scenes", self.doc.json.get("scene", 0))
             roots = list(scene.get("nodes", []))
+            for r in roots:
+                if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r < len(self.nodes):
+                    raise InputError(f"scene: no such node {short(repr(r))}", file=self.doc.file)
         else:
             roots = [i for i in range(len(self.nodes)) if i not in self.parent]
-        out, stack = [], list(reversed(roots))
+        out, seen, stack = [], set(), list(reversed(roots))
         while stack:
             i = stack.pop()
+            if i in seen:  # a root listed twice, or a root below another one
+                continue
+            seen.add(i)
             out.append(i)
-            stack.extend(reversed(self.nodes[i].get("children", [])))
+            stack.extend(reversed(self.children(i)))
         return out
 
 
@@ -305,7 +379,7 @@ def _align_z(a: np.ndarray) -> np.ndarray:
     e = np.eye(3)
     for k in range(3):
         for sign in (1.0, -1.0):
-            if abs(a[k] - sign) < 1e-9:
+            if abs(a[k] - sign) < tol.AXIS_SNAP:
                 if k == 2:
                     return np.eye(3) if sign > 0 else np.diag([1.0, -1.0, -1.0])
                 if k == 0:
@@ -327,7 +401,7 @@ def _block(m: np.ndarray) -> np.ndarray:
 
 
 def _off_plane(m: np.ndarray) -> float:
-    scale = max(np.abs(m[:3, :3]).max(), 1e-300)
+    scale = max(np.abs(m[:3, :3]).max(), tol.TINY)
     return float(max(abs(m[0, 2]), abs(m[1, 2]), abs(m[2, 0]), abs(m[2, 1])) / scale)
 
 
@@ -341,7 +415,7 @@ def plane_basis(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, float
     _, _, vt = np.linalg.svd(points - centre)
     n = vt[2] / np.linalg.norm(vt[2])
     for k in range(3):
-        if abs(abs(n[k]) - 1) < 1e-12:
+        if abs(abs(n[k]) - 1) < tol.NORMAL_SNAP:
             n = np.sign(n[k]) * np.eye(3)[k]
     p = points[tris]
     facing = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]).sum(axis=0)
@@ -349,13 +423,13 @@ def plane_basis(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, float
         n = -n
     up = np.array([0.0, 1.0, 0.0])
     v = up - np.dot(up, n) * n
-    if np.linalg.norm(v) < 1e-6:
+    if np.linalg.norm(v) < tol.UP_PARALLEL:
         up = np.array([0.0, 0.0, 1.0])
         v = up - np.dot(up, n) * n
     v /= np.linalg.norm(v)
     u = np.cross(v, n)
     q = np.array([u, v, n])
-    q[np.abs(q) < 1e-15] = 0.0
+    q[np.abs(q) < tol.BASIS_ZERO] = 0.0
     dist = float(np.abs((points - centre) @ n).max())
     size = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
     return q, dist, size
@@ -508,7 +582,7 @@ class _Skin:
             c4[:3, :3] = _align_z(a / np.linalg.norm(a))
             self.align.append(c4)
             f = q4 @ frame @ c4
-            if _off_plane(f) > IN_PLANE:
+            if _off_plane(f) > tol.IN_PLANE:
                 raise InputError(
                     f"skin joint {self.names[k]!r}: its bind frame (inverse bind matrix) does not "
                     "map the mesh plane onto itself",
@@ -528,7 +602,7 @@ class _Skin:
             p = self.parent[k]
             local = self.bind2[k] if p is None else np.linalg.inv(self.bind2[p]) @ self.bind2[k]
             x, y, rot, sx, sy, skew = decompose2(local)
-            if skew > SKEW:
+            if skew > tol.SKEW:
                 warnings.append(
                     f"joint {self.names[k]!r}: its bind pose has skew (non-uniform scale of a "
                     "rotated parent); ccm cannot represent skew, dropped"
@@ -545,7 +619,7 @@ class _Skin:
             @ trs_matrix(t0 if t is None else t, r0 if r is None else r, s0 if s is None else s)
             @ self.align[k]
         )
-        if _off_plane(m) > IN_PLANE and k not in self._warned_plane:
+        if _off_plane(m) > tol.IN_PLANE and k not in self._warned_plane:
             self._warned_plane.add(k)
             self.warnings.append(
                 f"joint {self.names[k]!r}: animated out of the mesh plane; projected onto it"
@@ -593,7 +667,7 @@ def _sampler_eval(interp, times, out, t, path):
         d = float(np.dot(q0, q1))
         if d < 0:
             q1, d = -q1, -d
-        if d > 1 - 1e-12:
+        if d > 1 - tol.SLERP_LINEAR:
             v = q0 + u * (q1 - q0)
             return v / np.linalg.norm(v)
         th = math.acos(min(d, 1.0))
@@ -605,17 +679,17 @@ def _bezier_for(dv, p1, p2) -> tuple[float, float] | None:
     """(y1, y2) of an easing whose Bézier controls are ``v0 + y1·dv`` and
     ``v0 + y2·dv`` for every component, given the control offsets
     ``p1 = P1 - v0`` and ``p2 = v1 - P2``; None if no common pair exists."""
-    scale = max(float(np.abs(dv).max()), float(np.abs(p1).max()), float(np.abs(p2).max()), 1e-300)
-    big = np.abs(dv) > 1e-9 * scale
+    scale = max(float(np.abs(dv).max()), float(np.abs(p1).max()), float(np.abs(p2).max()), tol.TINY)
+    big = np.abs(dv) > tol.BEZIER_FIT * scale
     if not big.any():
         return None
     y1 = p1[big] / dv[big]
     y2 = 1.0 - p2[big] / dv[big]
-    if np.ptp(y1) > 1e-9 or np.ptp(y2) > 1e-9:
+    if np.ptp(y1) > tol.BEZIER_FIT or np.ptp(y2) > tol.BEZIER_FIT:
         return None
     if (
-        np.abs(p1[~big]).max(initial=0.0) > 1e-9 * scale
-        or np.abs(p2[~big]).max(initial=0.0) > 1e-9 * scale
+        np.abs(p1[~big]).max(initial=0.0) > tol.BEZIER_FIT * scale
+        or np.abs(p2[~big]).max(initial=0.0) > tol.BEZIER_FIT * scale
     ):
         return None
     return float(y1[0]), float(y2[0])
@@ -645,8 +719,8 @@ def _convert_channel(skin: _Skin, k: int, path: str, times, out, interp, fps, no
                 exact = _bezier_for(dv, jac @ b_out * dt / 3, jac @ a_in * dt / 3)
                 if (
                     exact is None
-                    and np.abs(jac @ b_out).max() < 1e-12
-                    and np.abs(jac @ a_in).max() < 1e-12
+                    and np.abs(jac @ b_out).max() < tol.ZERO_TANGENT
+                    and np.abs(jac @ a_in).max() < tol.ZERO_TANGENT
                 ):
                     exact = (0.0, 1.0)
             if exact is not None:
@@ -656,7 +730,7 @@ def _convert_channel(skin: _Skin, k: int, path: str, times, out, interp, fps, no
                 m1 = math.ceil(times[i + 1] * fps) - 1
                 for m in range(m0, m1 + 1):
                     tm = m / fps
-                    if times[i] + 1e-9 < tm < times[i + 1] - 1e-9:
+                    if times[i] + tol.KEY_TIME < tm < times[i + 1] - tol.KEY_TIME:
                         extra.append(
                             (tm, skin.offset(k, path, _sampler_eval(interp, times, out, tm, path)))
                         )
@@ -678,18 +752,29 @@ def _constant_offset(skin: _Skin, k: int, path: str, size: float):
     t, r, s = skin.nodes.trs(skin.joints[k])
     value = {"translation": t, "rotation": r, "scale": s}[path]
     off = skin.offset(k, path, value)
-    if path == "translation" and max(abs(off[0]), abs(off[1])) > 1e-9 * size:
+    if path == "translation" and max(abs(off[0]), abs(off[1])) > tol.REST_OFFSET * size:
         return [key(0.0, off)]
-    if path == "rotation" and abs(wrap_degrees(off[0])) > 1e-9:
+    if path == "rotation" and abs(wrap_degrees(off[0])) > tol.REST_OFFSET:
         return [key(0.0, wrap_degrees(off[0]))]
-    if path == "scale" and max(abs(off[0] - 1), abs(off[1] - 1)) > 1e-9:
+    if path == "scale" and max(abs(off[0] - 1), abs(off[1] - 1)) > tol.REST_OFFSET:
         return [key(0.0, off)]
     return None
 
 
-def import_gltf(path: Path, *, binary: bool, animation=None, fps=None) -> ImportResult:
-    """Import a glTF 2.0 file (see the module docstring)."""
-    doc = Document(path, binary=binary)
+def detect(source: Source) -> bool:
+    doc = source.json_object()
+    return doc is not None and isinstance(doc.get("asset"), dict)
+
+
+def import_gltf(source: Source, *, animation=None, fps=None) -> ImportResult:
+    """Import a ``.gltf`` file (see the module docstring)."""
+    doc = Document(source, source.json("glTF JSON"))
+    return import_document(doc, animation, fps)
+
+
+def import_document(doc: Document, animation=None, fps=None) -> ImportResult:
+    """Import a glTF document, read from a ``.gltf`` or a ``.glb``."""
+    path = doc.path
     warnings: list[str] = []
     nodes = Nodes(doc)
     order = nodes.order()
@@ -720,7 +805,7 @@ def import_gltf(path: Path, *, binary: bool, animation=None, fps=None) -> Import
         ]
     )
     q, dist, size = plane_basis(all_pts, all_tris)
-    if size == 0 or dist > PLANAR * size:
+    if size == 0 or dist > tol.PLANAR * size:
         raise InputError(
             f"mesh {mesh_label!r} is not planar: its vertices lie up to {dist:.6g} from their "
             f"best-fit plane (mesh size {size:.6g}); ccm rigs are 2D",
@@ -845,6 +930,7 @@ def _animation(doc, skin, anim, a_index, name, fps, size, warnings) -> dict:
             + ", ".join(sorted(ignored))
         )
     rate = fps if fps is not None else detect_fps(all_times)
+    check_frames([duration, *all_times], rate, file=doc.file, what=f"animation {name!r}")
     resampled: set[str] = set()
     tracks: dict[str, dict] = {}
     for k, bone in enumerate(skin.names):
@@ -872,3 +958,6 @@ def _animation(doc, skin, anim, a_index, name, fps, size, warnings) -> dict:
         "duration": clean(duration),
         "tracks": tracks,
     }
+
+
+IMPORTER = Importer("glTF 2.0 JSON", (".gltf",), detect, import_gltf)

@@ -14,17 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ccm_cli import limits, tol
 from ccm_cli.errors import InputError
 
 #: Digits kept in written numbers: far below any tolerance the tests use, and
 #: it keeps float noise (1e-17 residues, -0.0) out of the files.
 DIGITS = 12
-#: A 2D linear part has skew when its columns' cosine exceeds this.
-SKEW = 1e-9
-#: Scales this close to 1 are 1: engines store rotations in float32, whose
-#: columns come out a few 1e-7 off unit length, and that noise would otherwise
-#: read as a scale (and make the bone's motion non-rigid for DQS).
-SCALE_SNAP = 1e-6
 
 
 def clean(x: float) -> float:
@@ -33,26 +28,20 @@ def clean(x: float) -> float:
     return x + 0.0 if x != 0 else 0.0
 
 
-def affine2(x: float, y: float, rotation_deg: float, sx: float, sy: float) -> np.ndarray:
-    """``T(x, y) · R(rotation) · S(sx, sy)`` as a (3, 3) matrix."""
-    c, s = math.cos(math.radians(rotation_deg)), math.sin(math.radians(rotation_deg))
-    return np.array([[c * sx, -s * sy, x], [s * sx, c * sy, y], [0.0, 0.0, 1.0]])
-
-
 def decompose2(m: np.ndarray) -> tuple[float, float, float, float, float, float]:
     """Split a (3, 3) affine matrix into ccm's bone values.
 
     Returns ``(x, y, rotation_deg, sx, sy, skew)`` with ``m = T R S`` exactly
     when ``skew`` (the cosine between the transformed axes) is 0 and the scales
-    are not within `SCALE_SNAP` of 1 (those are read as 1); a reflection shows
+    are not within `tol.SCALE_SNAP` of 1 (those are read as 1); a reflection shows
     as a negative ``sy``.
     """
     a = m[:2, :2]
     sx = math.hypot(a[0, 0], a[1, 0])
     rotation = math.degrees(math.atan2(a[1, 0], a[0, 0]))
     sy = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / sx if sx > 0 else 0.0
-    sx = 1.0 if abs(sx - 1.0) <= SCALE_SNAP else sx
-    sy = 1.0 if abs(sy - 1.0) <= SCALE_SNAP else sy
+    sx = 1.0 if abs(sx - 1.0) <= tol.SCALE_SNAP else sx
+    sy = 1.0 if abs(sy - 1.0) <= tol.SCALE_SNAP else sy
     col1 = math.hypot(a[0, 1], a[1, 1])
     skew = 0.0
     if sx > 0 and col1 > 0:
@@ -288,6 +277,18 @@ def detect_fps(times, *, default: float = 24.0) -> float:
     ones, or ``default``."""
     times = [float(t) for t in times]
     for fps in (24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 120.0):
-        if all(abs(t * fps - round(t * fps)) < 1e-3 for t in times):
+        if all(abs(t * fps - round(t * fps)) < tol.FPS_GRID for t in times):
             return fps
     return default
+
+
+def check_frames(times, fps: float, *, file: str, what: str) -> None:
+    """Refuse an animation whose key times span more frames at ``fps`` than
+    ``CCM_MAX_FRAMES`` allows, before any of it is resampled on that grid."""
+    span = max(times) - min(0.0, *times)
+    frames = span * fps
+    if limits.FRAMES.exceeded(frames):
+        raise InputError(
+            f"{what}: keys over {span:.6g} s at {fps:g} fps: " + limits.FRAMES.message(frames),
+            file=file,
+        )
