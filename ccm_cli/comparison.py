@@ -8,13 +8,15 @@ the compare frames read back in order, one at a time), ``OUT/metrics.csv``,
 
 from __future__ import annotations
 
+import io
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 
-from ccm_cli import metrics
-from ccm_cli.errors import OutputError
+from ccm_cli import files, metrics
+from ccm_cli.errors import OutputError, UsageError
 from ccm_cli.files import atomic_write
 from ccm_cli.output import frame_name, frame_width
 from ccm_cli.run import PANEL_FOLDER
@@ -30,7 +32,9 @@ def _number(x: float) -> str:
 class CompareOutputs:
     """What `compare` writes beyond the methods' frames, as the extras of a
     `run.Run`: the compare frames' renderer, the metrics fed chunk by chunk,
-    and at the end the GIF, metrics.csv and metrics.png.
+    and at the end the GIF, metrics.csv and metrics.png (a ``--frames``
+    shard writes its metrics as ``metrics_AAAAA-BBBBB.csv`` instead, which
+    `merge` joins).
 
     Parameters
     ----------
@@ -68,6 +72,8 @@ class CompareOutputs:
             size=run.options.size,
             overlay=self.overlay,
         )
+        self.fps = job.evaluator.animator.fps
+        self.shard = None if run.frames == (0, job.count) else run.frames
         self.metrics = metrics.Metrics(job.rig)
         self.frames: list[np.ndarray] = []
         self.results: list[list[metrics.FrameMetrics]] = [[] for _ in job.specs]
@@ -84,64 +90,120 @@ class CompareOutputs:
         self.frames.append(chunk.frames[idx])
 
     def finish(self) -> list[Path]:
-        """Write the GIF, metrics.csv and metrics.png; return the files
-        written (the summaries are kept in ``summaries``)."""
+        """Write metrics.csv, metrics.png and the GIF (a ``--frames`` shard:
+        ``metrics_AAAAA-BBBBB.csv`` alone, which `merge` joins); return the
+        files written (the summaries are kept in ``summaries``)."""
         frames = np.concatenate(self.frames) if self.frames else np.zeros(0, dtype=np.int64)
-        if self.gif:
-            self._write_gif(frames)
         joined = [
             {name: np.concatenate([getattr(m, name) for m in chunks]) for name in metrics.NAMES}
             for chunks in self.results
         ]
-        rows = [CSV_HEADER]
-        for f, frame in enumerate(frames.tolist()):
-            for label, values in zip(self.labels, joined, strict=True):
-                rows.append(
-                    f"{frame},{_csv_field(label)},"
-                    f"{_number(values['area_ratio'][f])},{_number(values['perimeter_ratio'][f])},"
-                    f"{'true' if values['simple'][f] else 'false'},"
-                    f"{_number(values['edge_distortion'][f])},"
-                    f"{_number(values['sample_error'][f])}\n"
-                )
-        atomic_write(self.out / "metrics.csv", "".join(rows).encode())
-        series = [{**v, "simple": v["simple"].astype(np.float64)} for v in joined]
-        from ccm_cli import panels
-
-        atomic_write(self.out / "metrics.png", panels.metrics_png(frames, self.labels, series))
-        self.files += [self.out / "metrics.csv", self.out / "metrics.png"]
         self.summaries = [
             metrics.summarize(spec.text, spec.name, self.job.rig, chunks)
             for spec, chunks in zip(self.job.specs, self.results, strict=True)
         ]
+        if self.shard is not None:
+            path = self.out / metrics_name(self.shard, self.width)
+            atomic_write(path, metrics_csv(frames, self.labels, joined))
+            self.files.append(path)
+            return self.files
+        self.files += write_whole(self.out, frames, self.labels, joined)
+        if self.gif:
+            self.files.append(write_gif(self.out, frames, self.width, self.fps))
         return self.files
 
-    def _write_gif(self, frames: np.ndarray) -> None:
-        """``OUT/compare.gif`` from the compare frames written, read back in
-        order: the workers drew them in any order, and a GIF is a stream."""
-        from PIL import Image
 
-        from ccm_cli import panels
+def metrics_name(frames: tuple[int, int], width: int) -> str:
+    """``metrics_AAAAA-BBBBB.csv``: the metrics of a ``--frames A:B`` shard."""
+    start, stop = frames
+    return f"metrics_{start:0{width}d}-{stop:0{width}d}.csv"
 
-        gif = panels.GifWriter(
-            self.out / "compare.gif",
-            self.renderer.width,
-            self.renderer.height,
-            self.job.evaluator.animator.fps,
-        )
-        try:
-            for frame in frames.tolist():
-                path = self.folder / frame_name(frame, self.width, "png")
-                try:
-                    with Image.open(path) as image:
-                        rgb = np.asarray(image.convert("RGB"))
-                except OSError as exc:
-                    raise OutputError(f"cannot read back: {exc}", file=str(path)) from exc
-                gif.write(rgb)
-            gif.close()
-        except BaseException:
+
+def metrics_csv(frames: np.ndarray, labels: list, joined: list) -> bytes:
+    """The rows of metrics.csv: a frame's methods in spec order, frames in order."""
+    rows = [CSV_HEADER]
+    for f, frame in enumerate(frames.tolist()):
+        for label, values in zip(labels, joined, strict=True):
+            rows.append(
+                f"{frame},{_csv_field(label)},"
+                f"{_number(values['area_ratio'][f])},{_number(values['perimeter_ratio'][f])},"
+                f"{'true' if values['simple'][f] else 'false'},"
+                f"{_number(values['edge_distortion'][f])},"
+                f"{_number(values['sample_error'][f])}\n"
+            )
+    return "".join(rows).encode()
+
+
+def write_whole(out: Path, frames: np.ndarray, labels: list, joined: list) -> list[Path]:
+    """``metrics.csv`` and ``metrics.png`` of a whole run."""
+    from ccm_cli import panels
+
+    atomic_write(out / "metrics.csv", metrics_csv(frames, labels, joined))
+    series = [{**v, "simple": v["simple"].astype(np.float64)} for v in joined]
+    atomic_write(out / "metrics.png", panels.metrics_png(frames, labels, series))
+    return [out / "metrics.csv", out / "metrics.png"]
+
+
+def write_gif(out: Path, frames: np.ndarray, width: int, fps: float) -> Path:
+    """``OUT/compare.gif`` from the compare frames written, read back in
+    order: the workers drew them in any order, and a GIF is a stream."""
+    from PIL import Image
+
+    from ccm_cli import panels
+
+    gif = None
+    try:
+        for frame in frames.tolist():
+            path = out / PANEL_FOLDER / frame_name(frame, width, "png")
+            try:
+                data = files.read_regular(path, error=OutputError)
+                with Image.open(io.BytesIO(data), formats=["PNG"]) as image:
+                    rgb = np.asarray(image.convert("RGB"))
+            except OSError as exc:
+                raise OutputError(f"cannot read back: {exc}", file=str(path)) from exc
+            if gif is None:
+                gif = panels.GifWriter(out / "compare.gif", rgb.shape[1], rgb.shape[0], fps)
+            gif.write(rgb)
+        if gif is None:
+            raise OutputError("no compare frames to make a GIF of", file=str(out / "compare.gif"))
+        gif.close()
+    except BaseException:
+        if gif is not None:
             gif.abort()
-            raise
-        self.files.append(gif.path)
+        raise
+    return gif.path
+
+
+def read_metrics_csv(data: bytes, labels: list, *, file: str):
+    """Parse metrics.csv text back into ``(frames, joined)`` as `metrics_csv`
+    wrote them (shortest round-trip floats read back exactly)."""
+    import csv
+
+    rows = list(csv.reader(io.StringIO(data.decode("utf-8"))))
+    if not rows or ",".join(rows[0]) + "\n" != CSV_HEADER:
+        raise UsageError(f"{file}: not a ccm metrics table (expected {CSV_HEADER.strip()!r})")
+    body = rows[1:]
+    m = len(labels)
+    if len(body) % m or any(row[1] != labels[i % m] for i, row in enumerate(body)):
+        raise UsageError(f"{file}: its methods are not {', '.join(labels)}")
+    frames = np.array([int(row[0]) for row in body[::m]], dtype=np.int64)
+
+    def number(cell: str) -> float:
+        return float(cell) if cell else float("nan")
+
+    joined = []
+    for i in range(m):
+        mine = body[i::m]
+        joined.append(
+            {
+                "area_ratio": np.array([number(r[2]) for r in mine]),
+                "perimeter_ratio": np.array([number(r[3]) for r in mine]),
+                "simple": np.array([r[4] == "true" for r in mine]),
+                "edge_distortion": np.array([number(r[5]) for r in mine]),
+                "sample_error": np.array([number(r[6]) for r in mine]),
+            }
+        )
+    return frames, joined
 
 
 def _csv_field(text: str) -> str:
@@ -215,3 +277,150 @@ def compare(
     )
     run.execute()
     return run
+
+
+def merge(
+    rig_path,
+    anim_path,
+    methods: str,
+    options,
+    *,
+    overlay: bool = False,
+    gif: bool = False,
+    warn=print,
+):
+    """Join the ``--frames`` shards of one compare run in ``options.out``
+    into what the whole run writes: ``metrics.csv``, ``metrics.png``,
+    ``compare.gif`` (with ``gif``), each method's ``vertices.npy`` (where the
+    shards wrote npy) and ``manifest.json``, byte for byte; the shards'
+    metrics tables, npy pieces and manifests, now joined, are removed.
+
+    The shards must be complete runs of the same inputs and options that
+    together cover every frame once. Returns the summaries, one per spec.
+    """
+    from ccm_cli import manifest as manifests
+    from ccm_cli import run as runs
+
+    specs = runs.parse_methods(methods)
+    formats = runs.parse_formats(",".join(options.formats))
+    job = runs.Job(str(rig_path), str(anim_path), specs, warn=warn)
+    out = runs.Path(options.out)
+    whole = manifests.Manifest.for_job(
+        out,
+        job,
+        command="compare",
+        frames=(0, job.count),
+        options={"formats": list(formats), "size": options.size, "overlay": overlay, "gif": gif},
+    )
+    shards = _shards(whole, job.count)
+    width = frame_width(job.count)
+    labels = [spec.text for spec in specs]
+    with files.FolderLock(out) as lock:
+        lock.acquire()
+        pieces = [
+            read_metrics_csv(
+                files.read_regular(out / metrics_name(frames, width), error=UsageError),
+                labels,
+                file=str(out / metrics_name(frames, width)),
+            )
+            for frames, _ in shards
+        ]
+        frames = np.concatenate([p[0] for p in pieces])
+        joined = [
+            {name: np.concatenate([p[1][i][name] for p in pieces]) for name in metrics.NAMES}
+            for i in range(len(specs))
+        ]
+        written = write_whole(out, frames, labels, joined)
+        if gif:
+            written.append(write_gif(out, frames, width, job.evaluator.animator.fps))
+        known, listed = {}, []
+        for (start, stop), data in shards:
+            for rel, digest in data["files"].items():
+                if rel != metrics_name((start, stop), width) and not _npy_piece(rel):
+                    listed.append(out / rel)
+                    known[out / rel] = digest
+        if "npy" in formats:
+            written += _join_npy(out, specs, shards, job)
+        whole.finish(listed + written, known)
+        for (start, stop), data in shards:
+            for rel in data["files"]:
+                if rel == metrics_name((start, stop), width) or _npy_piece(rel):
+                    (out / rel).unlink(missing_ok=True)
+            (out / manifests.manifest_name((start, stop), job.count, width)).unlink()
+    chunks = [[metrics.FrameMetrics(**values)] for values in joined]
+    return [
+        metrics.summarize(spec.text, spec.name, job.rig, chunk)
+        for spec, chunk in zip(specs, chunks, strict=True)
+    ]
+
+
+def _npy_piece(rel: str) -> bool:
+    import re
+
+    return re.fullmatch(r"[^/]+/vertices_\d+-\d+\.npy", rel) is not None
+
+
+def _shards(whole, count: int) -> list:
+    """The complete shard manifests of ``whole``'s run in its folder, in
+    frame order, covering every frame once; a `UsageError` saying what is
+    missing otherwise."""
+    from ccm_cli import manifest as manifests
+
+    found = []
+    for name in sorted(os.listdir(whole.out)) if whole.out.is_dir() else []:
+        match = manifests.MANIFEST_NAME.fullmatch(name)
+        if not match or not match.group(1):
+            continue
+        data = manifests.read(whole.out / name)
+        run = dict(data["run"])
+        frames = tuple(run.pop("frames", ()))
+        if run != {k: v for k, v in whole.run.items() if k != "frames"}:
+            diff = manifests.differences(data["run"], whole.run)
+            raise UsageError(f"{name} is a shard of another run ({'; '.join(diff)})")
+        if not data.get("complete"):
+            raise UsageError(f"{name}: that shard did not finish; run it again with --resume")
+        found.append((frames, data))
+    found.sort(key=lambda item: item[0])
+    if not found:
+        raise UsageError(
+            f"no compare shards in {str(whole.out)!r}: expected manifest_AAAAA-BBBBB.json "
+            "files written by runs with --frames"
+        )
+    expected = 0
+    for (start, stop), _ in found:
+        if start != expected:
+            what = "overlap" if start < expected else f"frames {expected} to {start - 1} missing"
+            raise UsageError(f"the shards in {str(whole.out)!r} do not join up: {what}")
+        expected = stop
+    if expected != count:
+        raise UsageError(
+            f"the shards in {str(whole.out)!r} do not join up: frames {expected} to "
+            f"{count - 1} missing"
+        )
+    return found
+
+
+def _join_npy(out: Path, specs, shards, job) -> list[Path]:
+    """Each method's ``vertices.npy`` from its shards' pieces, in frame order."""
+    from ccm_cli import run as runs
+    from ccm_cli.output import NpyWriter
+
+    written = []
+    for spec in specs:
+        folder = out / spec.label
+        npy = NpyWriter(folder / "vertices.npy", job.count, job.rig.n)
+        try:
+            for frames, _ in shards:
+                piece = folder / runs.npy_name(frames, job.count)
+                if not files.is_regular(piece):
+                    raise UsageError(f"{str(piece)!r}: missing; expected the shard's npy")
+                data = np.load(piece, mmap_mode="r", allow_pickle=False)
+                if data.shape != (frames[1] - frames[0], job.rig.n, 2):
+                    raise UsageError(f"{str(piece)!r}: shape {data.shape}, not the shard's")
+                npy.write(frames[0], np.asarray(data))
+            npy.close()
+        except BaseException:
+            npy.abort()
+            raise
+        written.append(npy.path)
+    return written

@@ -111,8 +111,8 @@ def _outlines(path: Path) -> list[np.ndarray]:
     return out
 
 
-def _metrics(out: Path) -> list[dict]:
-    return list(csv.DictReader(io.StringIO((out / "metrics.csv").read_text())))
+def _metrics(out: Path, name: str = "metrics.csv") -> list[dict]:
+    return list(csv.DictReader(io.StringIO((out / name).read_text())))
 
 
 def test_writes_every_method_compare_frames_and_metrics(files, tmp_path):
@@ -220,10 +220,11 @@ def test_frames_range_writes_only_those(files, tmp_path):
         "frame_00003.png",
         "frame_00004.png",
     ]
-    rows = _metrics(out)
+    # A shard: its metrics under its frames, no GIF (`--merge` joins shards).
+    rows = _metrics(out, "metrics_00003-00005.csv")
     assert [int(r["frame"]) for r in rows] == [3, 4]
     assert float(rows[1]["sample_error"]) <= 1e-9 and rows[0]["sample_error"] == ""
-    assert Image.open(out / "compare.gif").n_frames == 2
+    assert not (out / "compare.gif").exists() and not (out / "metrics.csv").exists()
 
 
 @pytest.mark.parametrize(

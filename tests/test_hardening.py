@@ -249,3 +249,33 @@ def test_outputs_do_not_depend_on_the_environments_blas_threads(tmp_path):
         )
         trees.append(_tree_bytes(out))
     assert trees[0] == trees[1]
+
+
+def test_compare_shards_merge_into_the_whole_runs_files_byte_for_byte(inputs, tmp_path):
+    rig, anim = inputs
+    common = ("--methods", "lbs,ccm", "--gif", "--format", "csv,png,npy", "--size", "64")
+    assert ccm("compare", rig, anim, "-o", tmp_path / "full", *common)[0] == 0
+    shards = tmp_path / "shards"
+    for frames in ("0:4", "4:9", "9:"):
+        status, err = ccm("compare", rig, anim, "-o", shards, *common, "--frames", frames)
+        assert status == 0, err
+    names = sorted(p.name for p in shards.iterdir())
+    # A shard writes its metrics under its frames, and no whole-run outputs.
+    assert "metrics_00004-00009.csv" in names
+    assert not {"metrics.csv", "metrics.png", "compare.gif", "manifest.json"} & set(names)
+    status, err = ccm("compare", rig, anim, "-o", shards, *common, "--merge")
+    assert status == 0, err
+    assert _tree_bytes(shards) == _tree_bytes(tmp_path / "full")
+
+
+def test_merge_refuses_shards_that_do_not_join_up(inputs, tmp_path):
+    rig, anim = inputs
+    common = ("--methods", "lbs,ccm", "--format", "csv", "--size", "64")
+    out = tmp_path / "shards"
+    for frames in ("0:4", "6:"):
+        assert ccm("compare", rig, anim, "-o", out, *common, "--frames", frames)[0] == 0
+    before = _tree_bytes(out)
+    status, err = ccm("compare", rig, anim, "-o", out, *common, "--merge")
+    assert status == 2 and "frames 4 to 5 missing" in err
+    assert len(err.strip().splitlines()) == 1
+    assert _tree_bytes(out) == before

@@ -873,7 +873,8 @@ def test_compare_runs_on_the_real_imports(tmp_path, source, animation):
     args += ["--methods", "lbs,psd,ccm,dqs", "--format", "csv", "--size", "64", "--frames", ":12"]
     result = runner.invoke(cli, args)
     assert result.exit_code == 0, result.output
-    rows = (out / "metrics.csv").read_text().splitlines()
+    (metrics,) = out.glob("metrics_*-00012.csv")  # a shard's metrics
+    rows = metrics.read_text().splitlines()
     assert len(rows) == 1 + 12 * 4
     for method in ("lbs", "psd", "ccm", "dqs"):
         assert len(list((out / method).glob("frame_*.csv"))) == 12

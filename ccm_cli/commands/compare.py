@@ -9,6 +9,7 @@ import click
 from ccm_cli import comparison
 from ccm_cli.commands.options import run_options, run_settings, warn
 from ccm_cli.commands.progress import Progress
+from ccm_cli.errors import UsageError
 
 
 @click.command("compare")
@@ -25,7 +26,16 @@ from ccm_cli.commands.progress import Progress
     "--overlay", is_flag=True, help="Draw every method's outline on one panel, one colour each."
 )
 @click.option("--gif", is_flag=True, help="Also write OUT/compare.gif of the compare frames.")
-def command(rig, anim, methods, out, fmt, frames, size, jobs, overwrite, resume, overlay, gif):
+@click.option(
+    "--merge",
+    is_flag=True,
+    help="Join the --frames shards already in OUT into what the whole run writes "
+    "(metrics.csv, metrics.png, compare.gif, vertices.npy, manifest.json); give the "
+    "shards' other options.",
+)
+def command(
+    rig, anim, methods, out, fmt, frames, size, jobs, overwrite, resume, overlay, gif, merge
+):
     """Compare deformation methods on RIG and ANIM, side by side, with metrics.
 
     Writes each spec's frames as `ccm deform` does (OUT/<label>/), the methods
@@ -35,6 +45,17 @@ def command(rig, anim, methods, out, fmt, frames, size, jobs, overwrite, resume,
     the frames written. Prints a summary per method at the end.
     """
     options = run_settings(out, fmt, frames, size, jobs, resume, overwrite)
+    if merge:
+        if frames is not None or resume:
+            raise UsageError(
+                "--merge joins shards already written: give it no --frames or --resume"
+            )
+        summaries = comparison.merge(
+            rig, anim, methods, options, overlay=overlay, gif=gif, warn=warn
+        )
+        click.echo(comparison.summary_table(summaries))
+        click.echo(f"ccm: merged the compare shards in {options.out}", err=True)
+        return
     run = comparison.compare(
         rig, anim, methods, options, overlay=overlay, gif=gif, warn=warn, progress=Progress()
     )
