@@ -4,6 +4,7 @@ drives the command line."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,38 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "samples"
+#: Real files from engines, beside the project (``../shared/realdata``).
+REALDATA = ROOT.parent / "shared" / "realdata"
+
+#: Test modules that start processes or fuzz for long: left out by
+#: ``make test-fast`` (``-m "not slow"``), run by ``make test`` and CI.
+SLOW_MODULES = {
+    "test_fuzz",
+    "test_signals",
+    "test_load_speed_equivalence",
+    "test_import_hardening",
+    "test_hardening",
+    "test_startup",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module.__name__.rsplit(".", 1)[-1] in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+
+
+def realdata(relative: str) -> Path:
+    """A real engine file under ``../shared/realdata``. Missing, it skips the
+    test on a developer's machine, and fails it in CI (``CI`` set), where the
+    files are always there."""
+    path = REALDATA / relative
+    if not path.exists():
+        message = f"real file not present: {path}"
+        if os.environ.get("CI"):
+            pytest.fail(message + " (CI must have ../shared/realdata)")
+        pytest.skip(message)
+    return path
 
 
 def strip_rig(n_side: int = 9, *, seed: int = 0, interior: bool = False) -> dict:

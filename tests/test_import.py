@@ -12,27 +12,33 @@ from __future__ import annotations
 import base64
 import json
 import math
+import os
 import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import REALDATA, realdata
 
 from ccm_cli.cli import cli
 from ccm_cli.errors import InputError
 from ccm_cli.importers import FormatError, import_file, write_result
 from ccm_cli.importers.tscn import Ctor, parse
 
-REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 SIMPLESKIN = REALDATA / "gltf-simpleskin" / "SimpleSkin.gltf"
 GBOT = REALDATA / "godot-gbot" / "player.tscn"
 DATA = Path(__file__).resolve().parent / "data" / "import"
 
+# Missing real files skip a test only outside CI (`conftest.realdata`).
 needs_simpleskin = pytest.mark.skipif(
-    not SIMPLESKIN.exists(), reason=f"real glTF sample not present ({SIMPLESKIN})"
+    not SIMPLESKIN.exists() and not os.environ.get("CI"),
+    reason=f"real glTF sample not present ({SIMPLESKIN})",
 )
-needs_gbot = pytest.mark.skipif(not GBOT.exists(), reason=f"real Godot sample not present ({GBOT})")
+needs_gbot = pytest.mark.skipif(
+    not GBOT.exists() and not os.environ.get("CI"),
+    reason=f"real Godot sample not present ({GBOT})",
+)
 
 
 # ---------------------------------------------------------------------------
@@ -623,9 +629,7 @@ def test_recognised_but_unsupported_formats_are_refused_by_name(
 
 
 def test_real_dragonbones_files_are_refused_by_name(tmp_path):
-    found = sorted((REALDATA / "dragonbones").glob("*_ske.json"))
-    if not found:
-        pytest.skip("real DragonBones samples not present")
+    found = sorted(realdata("dragonbones").glob("*_ske.json"))
     for src in found:
         with pytest.raises(FormatError, match=r"_ske\.json: DragonBones JSON is not supported"):
             import_file(src)
@@ -860,9 +864,7 @@ def test_tscn_without_skeleton_is_refused(tmp_path):
     ],
 )
 def test_compare_runs_on_the_real_imports(tmp_path, source, animation):
-    path = REALDATA / source
-    if not path.exists():
-        pytest.skip(f"real sample not present ({path})")
+    path = realdata(source)
     imported = tmp_path / "imported"
     runner = CliRunner()
     result = runner.invoke(cli, ["import", str(path), "-o", str(imported)])
