@@ -23,9 +23,9 @@ test: install
 	$(BIN)/python -m pytest -q
 
 # The quick loop: everything but the tests marked slow (fuzzing, signals,
-# subprocess start-up); `make test` and CI run those too.
+# subprocess start-up), on every core; `make test` and CI run those too.
 test-fast: install
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow" -n auto
 
 lint: install
 	$(BIN)/ruff check .

@@ -27,9 +27,26 @@ SLOW_MODULES = {
 }
 
 
+#: Single tests of other modules that start processes or run long.
+SLOW_TESTS = {
+    "test_killed_run_resumes_to_the_full_result",
+    "test_a_resumed_gif_is_the_full_runs_gif",
+    "test_png_ignores_the_users_matplotlibrc_in_another_process",
+    "test_only_png_frames_load_matplotlib",
+    "test_checking_commands_do_not_load_the_renderer",
+    "test_blas_runs_one_thread_whatever_the_environment_says",
+    "test_importing_formats_loads_neither_the_engine_nor_matplotlib",
+    "test_importing_check_loads_neither_matplotlib_nor_pillow",
+    "test_compare_frames_drawn_by_workers_are_the_in_process_ones",
+    "test_jobs_1_and_2_write_identical_files",
+    "test_gbot_every_animation_is_valid",
+}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.module.__name__.rsplit(".", 1)[-1] in SLOW_MODULES:
+        module = item.module.__name__.rsplit(".", 1)[-1]
+        if module in SLOW_MODULES or item.originalname in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
 
 
