@@ -202,7 +202,7 @@ def writer_seconds(rig_path, anim_path, fmt, jobs, frames):
     )
     with tempfile.TemporaryDirectory() as out:
         options = runs.Options(Path(out), formats=(fmt,), frames=f"0:{frames}", jobs=jobs)
-        run = runs.Run(job, options, command="deform", warn=lambda m: None)
+        run = runs.Run(job, options, command="deform")
         run.views = run._check()  # pass one, untimed
         t = time.perf_counter()
         run._write(None)

@@ -247,63 +247,43 @@ def summary_table(summaries: list[metrics.Summary]) -> str:
     return "\n".join([line(head), *(line(r) for r in rows)])
 
 
-def compare(
-    rig_path,
-    anim_path,
-    methods: str,
-    options,
-    *,
-    overlay: bool = False,
-    gif: bool = False,
-    warn=print,
-    progress=None,
-):
+def compare(rig_path, anim_path, methods: str, options, *, outputs=None, report=None):
     """`ccm compare`: several method specs over one animation into
-    ``options.out``, with the compare frames and metrics. Returns the
-    `run.Run`; its ``extras.summaries`` hold one `metrics.Summary` per spec."""
+    ``options.out``, with the compare frames and metrics (``outputs``, a
+    `CompareOutputs`: side by side by default). Returns the `run.Run`; its
+    ``extras.summaries`` hold one `metrics.Summary` per spec."""
     from ccm_cli import run as runs
 
+    report = report or runs.SILENT
     specs = runs.parse_methods(methods)
     runs.parse_formats(",".join(options.formats))
-    job = runs.Job(str(rig_path), str(anim_path), specs, warn=warn)
-    extras = CompareOutputs(overlay=overlay, gif=gif)
-    run = runs.Run(
-        job,
-        options,
-        command="compare",
-        extras=extras,
-        warn=warn,
-        progress=progress or runs.Progress(),
-    )
+    job = runs.Job(str(rig_path), str(anim_path), specs, warn=report.warn)
+    extras = outputs or CompareOutputs()
+    run = runs.Run(job, options, command="compare", extras=extras, report=report)
     run.execute()
     return run
 
 
-def merge(
-    rig_path,
-    anim_path,
-    methods: str,
-    options,
-    *,
-    overlay: bool = False,
-    gif: bool = False,
-    warn=print,
-):
+def merge(rig_path, anim_path, methods: str, options, *, outputs=None, report=None):
     """Join the ``--frames`` shards of one compare run in ``options.out``
     into what the whole run writes: ``metrics.csv``, ``metrics.png``,
     ``compare.gif`` (with ``gif``), each method's ``vertices.npy`` (where the
     shards wrote npy) and ``manifest.json``, byte for byte; the shards'
     metrics tables, npy pieces and manifests, now joined, are removed.
 
-    The shards must be complete runs of the same inputs and options that
-    together cover every frame once. Returns the summaries, one per spec.
+    The shards must be complete runs of the same inputs and options
+    (``outputs``: the `CompareOutputs` they had) that together cover every
+    frame once. Returns the summaries, one per spec.
     """
     from ccm_cli import manifest as manifests
     from ccm_cli import run as runs
 
+    report = report or runs.SILENT
+    outputs = outputs or CompareOutputs()
+    overlay, gif = outputs.overlay, outputs.gif
     specs = runs.parse_methods(methods)
     formats = runs.parse_formats(",".join(options.formats))
-    job = runs.Job(str(rig_path), str(anim_path), specs, warn=warn)
+    job = runs.Job(str(rig_path), str(anim_path), specs, warn=report.warn)
     out = runs.Path(options.out)
     whole = manifests.Manifest.for_job(
         out,

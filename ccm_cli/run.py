@@ -14,14 +14,16 @@ renamed into place once every frame has passed; a run that draws no SVG or PNG
 checks only the frames it writes, and a run that writes only npy makes no
 second pass at all.
 
-Progress is reported through a callback (`Progress`), so this layer knows
-nothing of terminals; the command line supplies a bar or plain lines.
+Progress and warnings are reported through a callback object (`Report`), so
+this layer knows nothing of terminals; the command line supplies a bar or
+plain lines.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import sys
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -106,13 +108,17 @@ class Options:
     overwrite: bool = False
 
 
-class Progress:
-    """Reports progress: ``progress.stage(label, total)`` returns a context
-    manager whose ``update(n)`` counts ``n`` more of ``total``. This one says
-    nothing."""
+class Report:
+    """Where a run reports to: ``report.stage(label, total)`` returns a context
+    manager whose ``update(n)`` counts ``n`` more of ``total``, and
+    ``report.warn(line)`` takes a warning. This one shows no progress and
+    prints warnings to stderr; the command line supplies a bar."""
 
     def stage(self, label: str, total: int):
         return nullcontext(_Silent())
+
+    def warn(self, message: str) -> None:
+        print(f"ccm: warning: {message}", file=sys.stderr)
 
 
 class _Silent:
@@ -120,8 +126,8 @@ class _Silent:
         pass
 
 
-#: Reports nothing.
-SILENT = Progress()
+#: Shows no progress.
+SILENT = Report()
 
 
 # -- the job: inputs loaded and checked --------------------------------------------
@@ -157,7 +163,7 @@ class Job:
     def count(self) -> int:
         return self.evaluator.count
 
-    def scan(self, frames, *, views: bool, npys=(), progress: Progress = SILENT):
+    def scan(self, frames, *, views: bool, npys=(), progress: Report = SILENT):
         """Pass one: check the frames and return each method's view box.
 
         With ``views`` every frame of the animation is checked (the view box
@@ -238,8 +244,7 @@ class Run:
     options : `Options`
     command : str, ``deform`` or ``compare`` (for the manifest)
     extras : optional, see above
-    warn : callable taking one warning line
-    progress : `Progress`
+    report : `Report`, for progress and warnings
     """
 
     def __init__(
@@ -249,8 +254,7 @@ class Run:
         *,
         command: str,
         extras=None,
-        warn=print,
-        progress: Progress = SILENT,
+        report: Report = SILENT,
     ):
         self.job = job
         self.options = options
@@ -258,8 +262,7 @@ class Run:
         self.formats = parse_formats(",".join(options.formats))
         self.frames = parse_frames(options.frames, job.count)
         self.extras = extras
-        self.warn = warn
-        self.progress = progress
+        self.report = report
         self.folders = [self.out / spec.label for spec in job.specs]
         self.width = frame_width(job.count)
         self.drawn = extras is not None or any(frameformats.FORMATS[f].drawn for f in self.formats)
@@ -274,7 +277,7 @@ class Run:
         )
         self.resuming = options.resume and self.manifest.resumable()
         if options.resume and not self.resuming:
-            warn(
+            report.warn(
                 f"--resume: no earlier run in {str(self.out)!r} ({self.manifest.path.name}); "
                 "writing every frame"
             )
@@ -325,7 +328,7 @@ class Run:
                     count = self.frames[1] - self.frames[0]
                     self.npys.append(NpyWriter(folder / name, count, self.job.rig.n))
             return self.job.scan(
-                self.frames, views=self.drawn, npys=self.npys, progress=self.progress
+                self.frames, views=self.drawn, npys=self.npys, progress=self.report
             )
         except BaseException:
             for npy in self.npys:
@@ -418,7 +421,7 @@ class Run:
             and jobs > 1
             and parallel.worth_a_pool(count * len(targets), count * writer.seconds())
         )
-        with self.progress.stage("writing", count) as bar:
+        with self.report.stage("writing", count) as bar:
             if not pooled:
                 self._evaluate_and_write(targets, writer.write, bar.update, None)
                 return
@@ -446,7 +449,7 @@ class Run:
         if jobs is None:
             return cores
         if jobs > cores:
-            self.warn(f"--jobs {jobs}: this machine has {cores} cores; using {cores}")
+            self.report.warn(f"--jobs {jobs}: this machine has {cores} cores; using {cores}")
             return cores
         return max(1, int(jobs))
 
@@ -514,13 +517,11 @@ def check_outputs_apart(out: Path, folders, inputs) -> None:
 # -- the library API of the commands ---------------------------------------------------
 
 
-def deform(
-    rig_path, anim_path, spec: str, options: Options, *, warn=print, progress: Progress = SILENT
-) -> Run:
+def deform(rig_path, anim_path, spec: str, options: Options, *, report: Report = SILENT) -> Run:
     """`ccm deform`: one method spec over an animation into ``options.out``."""
     specs = pipeline.parse_specs([spec])
     parse_formats(",".join(options.formats))
-    job = Job(str(rig_path), str(anim_path), specs, warn=warn)
-    run = Run(job, options, command="deform", warn=warn, progress=progress)
+    job = Job(str(rig_path), str(anim_path), specs, warn=report.warn)
+    run = Run(job, options, command="deform", report=report)
     run.execute()
     return run

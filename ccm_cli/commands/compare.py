@@ -7,7 +7,7 @@ from __future__ import annotations
 import click
 
 from ccm_cli import comparison
-from ccm_cli.commands.options import run_options, run_settings, warn
+from ccm_cli.commands.options import run_options, run_settings
 from ccm_cli.commands.progress import Progress
 from ccm_cli.errors import UsageError
 
@@ -33,9 +33,7 @@ from ccm_cli.errors import UsageError
     "(metrics.csv, metrics.png, compare.gif, vertices.npy, manifest.json); give the "
     "shards' other options.",
 )
-def command(
-    rig, anim, methods, out, fmt, frames, size, jobs, overwrite, resume, overlay, gif, merge
-):
+def command(rig, anim, methods, overlay, gif, merge, **given):
     """Compare deformation methods on RIG and ANIM, side by side, with metrics.
 
     Writes each spec's frames as `ccm deform` does (OUT/<label>/), the methods
@@ -44,21 +42,20 @@ def command(
     per frame and method), OUT/metrics.png, and with --gif OUT/compare.gif of
     the frames written. Prints a summary per method at the end.
     """
-    options = run_settings(out, fmt, frames, size, jobs, resume, overwrite)
+    options = run_settings(given)
+    outputs = comparison.CompareOutputs(overlay=overlay, gif=gif)
     if merge:
-        if frames is not None or resume:
+        if options.frames is not None or options.resume:
             raise UsageError(
                 "--merge joins shards already written: give it no --frames or --resume"
             )
         summaries = comparison.merge(
-            rig, anim, methods, options, overlay=overlay, gif=gif, warn=warn
+            rig, anim, methods, options, outputs=outputs, report=Progress()
         )
         click.echo(comparison.summary_table(summaries))
         click.echo(f"ccm: merged the compare shards in {options.out}", err=True)
         return
-    run = comparison.compare(
-        rig, anim, methods, options, overlay=overlay, gif=gif, warn=warn, progress=Progress()
-    )
+    run = comparison.compare(rig, anim, methods, options, outputs=outputs, report=Progress())
     start, stop = run.frames
     click.echo(comparison.summary_table(run.extras.summaries))
     click.echo(

@@ -67,16 +67,17 @@ def run_options(*, size_help: str):
     return decorate
 
 
-def run_settings(out, fmt, frames, size, jobs, resume, overwrite):
-    """The run options as `run.Options`, the PNG size and formats checked."""
+def run_settings(given: dict):
+    """The options `run_options` adds (``given``: click's values by name) as
+    `run.Options`, the PNG size and formats checked."""
     from ccm_cli import run
 
     return run.Options(
-        out=Path(out),
-        formats=run.parse_formats(fmt),
-        frames=frames,
-        size=check_size(size),
-        jobs=jobs,
-        resume=resume,
-        overwrite=overwrite,
+        out=Path(given["out"]),
+        formats=run.parse_formats(given["fmt"]),
+        frames=given["frames"],
+        size=check_size(given["size"]),
+        jobs=given["jobs"],
+        resume=given["resume"],
+        overwrite=given["overwrite"],
     )

@@ -1,4 +1,4 @@
-"""Progress on the command line, for `run.Progress` callbacks: a bar on a
+"""Progress on the command line, for `run.Report` callbacks: a bar on a
 terminal; elsewhere (a CI log, a pipe) a plain line now and then, so a long
 run is not silent, and nothing at all for a run shorter than `PLAIN_SECONDS`."""
 
@@ -21,10 +21,14 @@ def on_terminal() -> bool:
 
 
 class Progress:
-    """`run.Progress` for the command line."""
+    """`run.Report` for the command line: progress on stderr, and warnings
+    as ``ccm: warning: ...`` lines."""
 
     def __init__(self, *, quiet: bool = False):
         self.quiet = quiet
+
+    def warn(self, message: str) -> None:
+        click.echo(f"ccm: warning: {message}", err=True)
 
     @contextmanager
     def stage(self, label: str, total: int):
