@@ -196,7 +196,8 @@ def test_fifo_as_buffer(tmp_path):
     doc, blob = tiny_gltf()
     os.mkfifo(tmp_path / "pipe.bin")
     src = _with_blob_file(tmp_path, doc, blob, "pipe.bin")
-    assert_refused(tmp_path, src, r"buffers\[0\]: 'pipe\.bin': cannot read a FIFO; expected a regular file")
+    message = r"buffers\[0\]: 'pipe\.bin': cannot read a FIFO; expected a regular file"
+    assert_refused(tmp_path, src, message)
 
 
 def test_dev_zero_symlink_as_buffer(tmp_path):
@@ -301,7 +302,8 @@ def test_fifo_and_device_as_source(tmp_path):
     os.mkfifo(tmp_path / "pipe.gltf")
     assert_refused(tmp_path, tmp_path / "pipe.gltf", r"cannot read a FIFO; expected a regular file")
     (tmp_path / "zero.glb").symlink_to("/dev/zero")
-    assert_refused(tmp_path, tmp_path / "zero.glb", r"cannot read a character device; expected a regular")
+    message = r"cannot read a character device; expected a regular"
+    assert_refused(tmp_path, tmp_path / "zero.glb", message)
 
 
 def test_unknown_and_unsupported_sources(tmp_path):
