@@ -52,6 +52,10 @@ COMMANDS = {
         "ccm_cli.commands.validate:schema",
         "Print the JSON Schema of the rig or animation format.",
     ),
+    "suggest": (
+        "ccm_cli.commands.suggest",
+        "Suggest control clusters and samples for the joints of RIG that have none.",
+    ),
     "validate": (
         "ccm_cli.commands.validate",
         "Check rig and animation FILES, reporting every problem found.",

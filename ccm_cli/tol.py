@@ -66,3 +66,9 @@ FPS_GRID = 1e-3
 #: A floor under the scale of relative tests, so a zero matrix or a zero
 #: tangent does not divide by zero.
 TINY = 1e-300
+
+# -- suggested clusters (`ccm_cli.suggest`) ---------------------------------------
+
+#: Degrees: a suggested sample's bend within this of the limit of 150 is at the
+#: limit (φ is measured from matrices, so a rotation of 150 reads 150 ± 1e-14).
+BEND_LIMIT = 1e-9
