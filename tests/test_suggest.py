@@ -332,6 +332,18 @@ def test_suggest_with_an_animation(bare_cylinder, tmp_path):
 # -- real data -----------------------------------------------------------------------
 
 
+def test_import_suggest_gives_simpleskin_clusters(tmp_path):
+    source = real(SIMPLESKIN)
+    status, out, err = run(["import", str(source), "-o", str(tmp_path), "--suggest"])
+    assert status == 0, err
+    rig = formats.load_rig(tmp_path / "SimpleSkin.rig.json")
+    assert [c.vertices for c in rig.parts[0].clusters] == [[3, 8]]
+    assert sorted(rig.poses) == ["joint1+90", "joint1-90"]
+    assert len(rig.cluster_samples) == 2
+    assert "ccm: suggest: suggested 1 cluster in 1 part" in err
+    assert out.splitlines()[0] == str(tmp_path / "SimpleSkin.rig.json")
+
+
 def test_suggested_simpleskin_keeps_more_area_than_lbs():
     from ccm_cli.importers import import_file
     from ccm_cli.pipeline import evaluate_positions
@@ -349,3 +361,18 @@ def test_suggested_simpleskin_keeps_more_area_than_lbs():
         return float((area / area[0]).min())
 
     assert worst_area("ccm") >= worst_area("lbs")
+
+
+def test_gbot_clusters_and_parts_without_a_band(tmp_path):
+    source = real(GBOT)
+    status, _, err = run(["import", str(source), "-o", str(tmp_path), "--suggest"])
+    assert status == 0, err
+    assert "no joint band in LeftLeg, Head, Chin" in err
+    rig = formats.load_rig(tmp_path / "player.rig.json")
+    clusters = {p.name: [c.vertices for c in p.clusters] for p in rig.parts if p.clusters}
+    assert clusters == {
+        "RightArm": [[5, 15], [8, 12]],
+        "RightLeg": [[3, 12]],
+        "Body": [[7, 15]],
+        "LeftArm": [[16], [9, 13]],
+    }

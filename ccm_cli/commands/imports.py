@@ -28,12 +28,25 @@ from ccm_cli.importers import import_file, write_result
     default=None,
     help="Frame rate of the animations (default: the source's sampling, else 24).",
 )
-def command(source, out_dir, animation, fps):
+@click.option(
+    "--suggest",
+    is_flag=True,
+    help="Also suggest control clusters and samples for the rig's joints, as `ccm suggest` does.",
+)
+def command(source, out_dir, animation, fps, suggest):
     """Import a glTF skin (.gltf, .glb) or a Godot Skeleton2D scene (.tscn) as a
     ccm rig and one animation file per animation. What ccm cannot represent is
     reported as warnings on stderr."""
     result = import_file(source, animation=animation, fps=fps)
     for line in result.warnings:
         warn(line)
+    suggested = []
+    if suggest:
+        from ccm_cli.suggest import suggest as suggest_rig
+
+        result.rig, report = suggest_rig(result.rig, file=f"{result.name}.rig.json")
+        suggested = report.lines()
     for path in write_result(result, out_dir, source=source):
         click.echo(str(path))
+    for line in suggested:
+        click.echo(f"ccm: suggest: {line}", err=True)
