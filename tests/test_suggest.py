@@ -301,6 +301,7 @@ def test_dry_run_writes_nothing(bare_cylinder, tmp_path):
         (["--angle", "-5"], "--angle -5"),
         (["--angle", "nan"], "--angle nan"),
         (["--anim", "OTHER"], 'tracks.joint1: unknown bone "joint1"'),
+        (["--angle", "45", "--anim", "OTHER"], "--angle and --anim both set the sample bends"),
         ([], "missing -o"),
     ],
 )
