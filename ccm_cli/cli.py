@@ -43,6 +43,10 @@ COMMANDS = {
         "ccm_cli.commands.deform",
         "Deform RIG by the animation ANIM with one method and write its frames.",
     ),
+    "export": (
+        "ccm_cli.commands.export",
+        "Export the animation ANIM on RIG, as a method computes it, to a glTF file.",
+    ),
     "import": (
         "ccm_cli.commands.imports",
         "Import a glTF skin (.gltf, .glb) or a Godot Skeleton2D scene (.tscn) as a ccm rig "
