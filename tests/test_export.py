@@ -473,6 +473,8 @@ def test_svd_targets_and_auto(tmp_path):
     assert (tmp_path / "loose.glb").stat().st_size < (tmp_path / "auto.glb").stat().st_size
     doc = Glb(tmp_path / "auto.glb").json
     assert doc["meshes"][0]["extras"]["targetNames"][0] == "basis_0"
+    err = ccm("export", rig, anim, "-o", tmp_path / "f.glb", "--tol", "1")
+    assert "--tol 1 is for --targets auto; ignored" in err
 
 
 def test_step_keys_are_step_samplers_and_forests_get_a_root(tmp_path):

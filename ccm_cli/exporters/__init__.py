@@ -140,6 +140,8 @@ def export(
         raise UsageError(
             f"--targets {targets}: expected at most {animator.count}, the animation's frames"
         )
+    if tol is not None and targets != AUTO:
+        warn(f"--tol {tol:g} is for --targets auto; ignored")
     tol = DEFAULT_TOL * rig.size if tol is None else float(tol)
 
     from ccm_cli.exporters import mesh

@@ -295,8 +295,12 @@ def quaternion_z(degrees) -> np.ndarray:
 
 
 def trs_matrices(translation, quat, scale) -> np.ndarray:
-    """``T · R(q) · S`` for quaternions about z, as a runtime builds them from
-    the quaternion's components (glTF's TRS; no normalization), (..., 3, 3)."""
+    """``T · R(q) · S`` for quaternions about z (glTF's TRS), (..., 3, 3).
+
+    The quaternion is normalized first, as runtimes do (three.js's slerp
+    does; a float32 unit quaternion is off by up to ~1e-7, which the
+    unnormalized formula would turn into a scale)."""
+    quat = quat / np.hypot(quat[..., :1], quat[..., 1:])
     z, w = quat[..., 0], quat[..., 1]
     c, s = 1.0 - 2.0 * z * z, 2.0 * z * w
     out = np.zeros(translation.shape[:-1] + (3, 3))
