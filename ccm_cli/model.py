@@ -31,16 +31,50 @@ class Samples:
     pose : list of str, length S, the pose each position belongs to
     vertex : (S,) int, flat vertex index
     position : (S, 2) float
+    entry : (S,) int, the index of the position's entry in the rig's list
+    source : str, that list: ``cluster_samples`` or ``psd_shapes`` (for messages)
     """
 
     pose: list
     vertex: np.ndarray
     position: np.ndarray
+    entry: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    source: str = ""
 
     @property
     def poses(self) -> list:
         """The distinct poses used, in order of first use."""
         return list(dict.fromkeys(self.pose))
+
+    def path(self, pose: str, vertices: np.ndarray) -> str:
+        """The JSON path of the first entry giving a position at ``pose`` of
+        one of ``vertices`` (flat indices), ``cluster_samples[3]``."""
+        at = np.nonzero((np.array(self.pose) == pose) & np.isin(self.vertex, vertices))[0]
+        return f"{self.source}[{int(self.entry[at[0]])}]" if len(at) else self.source
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """A control cluster.
+
+    Attributes
+    ----------
+    part : int, its part's index
+    index : int, its index among the part's clusters
+    name : str
+    vertices : (m,) int, flat indices of its vertices
+    tension : float or None, its own spline tension (SPEC §3.1)
+    """
+
+    part: int
+    index: int
+    name: str
+    vertices: np.ndarray
+    tension: float | None = None
+
+    @property
+    def path(self) -> str:
+        return f"parts[{self.part}].clusters[{self.index}]"
 
 
 @dataclass
@@ -62,6 +96,8 @@ class RigData:
     pose_channels : dict of str to list of (bone index, channel) the pose names
     cluster_samples, psd_shapes : Samples
     clusters : list of (P,) arrays, per part the flat indices of its cluster vertices
+    cluster_list : list of `Cluster`, every cluster of every part, in rig order
+    tension : (n,) float, the tension a cluster sets at its vertices, NaN elsewhere
     settings : dict, the rig's settings
     file : str, for messages
     """
@@ -82,6 +118,8 @@ class RigData:
     clusters: list
     settings: dict
     file: str = "rig.json"
+    cluster_list: list = field(default_factory=list)
+    tension: np.ndarray | None = None
     bone_index: dict = field(default_factory=dict)
 
     @property
@@ -99,9 +137,10 @@ class RigData:
         n = sum(len(part.outline) + len(part.interior) for part in rig.parts)
         rest, weights = np.empty((n, 2)), np.zeros((n, nb))
         kinds = np.full(n, INTERIOR, dtype=np.int8)
-        parts, clusters = [], []
+        parts, clusters, cluster_list = [], [], []
+        tension = np.full(n, np.nan)
         start = 0
-        for part in rig.parts:
+        for p, part in enumerate(rig.parts):
             n_out, n_int = len(part.outline), len(part.interior)
             stop = start + n_out + n_int
             tris = np.asarray(part.triangles, dtype=np.int64).reshape(-1, 3)
@@ -117,6 +156,12 @@ class RigData:
             members = sorted({v for c in part.clusters for v in c.vertices})
             kind[members] = CLUSTER
             clusters.append(np.array(members, dtype=np.int64) + start)
+            for c, cluster in enumerate(part.clusters):
+                vertices = np.array(cluster.vertices, dtype=np.int64) + start
+                cluster_list.append(Cluster(p, c, cluster.name, vertices, cluster.tension))
+                if cluster.tension is not None:
+                    # Clusters sharing a vertex set the same tension (formats.semantics).
+                    tension[vertices] = cluster.tension
             start = stop
 
         lo, hi = rest.min(axis=0), rest.max(axis=0)
@@ -168,10 +213,12 @@ class RigData:
             part.name: layout.start for part, layout in zip(rig.parts, parts, strict=True)
         }
 
-        def samples(entries) -> Samples:
+        def samples(entries, source: str) -> Samples:
             pose, vertex, position = [], [np.zeros(0, dtype=np.int64)], []
+            counts = []
             for entry in entries:
                 count = len(entry.positions)
+                counts.append(count)
                 pose += [entry.pose] * count
                 index = np.fromiter(map(int, entry.positions), dtype=np.int64, count=count)
                 vertex.append(part_start[entry.part] + index)
@@ -180,6 +227,8 @@ class RigData:
                 pose,
                 np.concatenate(vertex),
                 _points(position),
+                np.repeat(np.arange(len(counts), dtype=np.int64), counts),
+                source,
             )
 
         return cls(
@@ -194,12 +243,14 @@ class RigData:
             bind_inv=bind_inv,
             poses=poses,
             pose_channels=pose_channels,
-            cluster_samples=samples(rig.cluster_samples),
-            psd_shapes=samples(rig.psd_shapes),
+            cluster_samples=samples(rig.cluster_samples, "cluster_samples"),
+            psd_shapes=samples(rig.psd_shapes, "psd_shapes"),
             clusters=clusters,
             settings=rig.settings.model_dump(),
             file=file,
             bone_index=bone_index,
+            cluster_list=cluster_list,
+            tension=tension,
         )
 
     def vertex_name(self, flat: int) -> str:

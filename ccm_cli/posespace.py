@@ -1,12 +1,21 @@
-"""Pose space and its Gaussian radial basis interpolation (SPEC §3), shared by
-PSD (Lewis, Cordner and Fong 2000) and CCM.
+"""Pose space and the interpolation of sample weights over it (docs/method.md,
+"Pose space"), shared by PSD (Lewis, Cordner and Fong 2000) and CCM.
 
 A method's sample poses ``X_1..X_K`` and the rest pose ``X_0`` are points in a
 space whose coordinates are the channels the samples name: rotation offsets in
 radians (differences wrapped to (-pi, pi]), translation offsets divided by the
-rig's size, logs of scale. ``c(X) = (Phi + lambda D)^-1 phi(X)`` weighs the
-samples at any pose; at lambda = 0 each sample is reproduced exactly, and the
-rest pose is never regularized, so corrections vanish at rest.
+rig's size, logs of scale. Two interpolations weigh the samples at any pose:
+the Gaussian RBF ``c(X) = (Phi + lambda D)^-1 phi(X)`` (`RBF`; at lambda = 0
+each sample is reproduced exactly, and the rest pose is never regularized, so
+corrections vanish at rest), and over a pose space of one rotation the
+piecewise-linear partition of unity that holds the outermost samples beyond
+them (`Linear`).
+
+Scope (``pose_space``): ``global`` interpolates every vertex over the whole
+space; ``per_cluster`` interpolates each *group* of vertices (a control
+cluster, a part's PSD shapes) over the channels of the joints that drive it
+(`drivers`), from the samples at which it has data (`interpolations`). Groups
+with the same channels and samples share one interpolation.
 """
 
 from __future__ import annotations
@@ -87,6 +96,17 @@ class PoseSpace:
         return np.sqrt(np.einsum("fkd,fkd->fk", d, d))
 
 
+def _refuse_coincident(dist: np.ndarray, labels: list) -> None:
+    """Refuse two points at distance 0 (``dist`` (P, P) with an infinite diagonal)."""
+    k, l = np.unravel_index(np.argmin(dist), dist.shape)
+    if dist[k, l] == 0.0:
+        k, l = sorted((int(k), int(l)))
+        raise InputError(
+            f"{labels[k]} and {labels[l]} are the same point in pose space; "
+            "expected distinct sample poses"
+        )
+
+
 @dataclass(frozen=True)
 class RBF:
     """Gaussian RBF interpolation over the rest pose and K sample poses.
@@ -119,13 +139,7 @@ class RBF:
         labels = ["the rest pose"] + [f"pose {n!r}" for n in names]
         dist = space.distances(points, points)
         np.fill_diagonal(dist, np.inf)
-        k, l = np.unravel_index(np.argmin(dist), dist.shape)
-        if dist[k, l] == 0.0:
-            k, l = sorted((int(k), int(l)))
-            raise InputError(
-                f"{labels[k]} and {labels[l]} are the same point in pose space; "
-                "expected distinct sample poses"
-            )
+        _refuse_coincident(dist, labels)
         sigma = float(np.mean(np.min(dist, axis=1))) if rbf_width is None else float(rbf_width)
         np.fill_diagonal(dist, 0.0)
         phi = np.exp(-((dist / sigma) ** 2))
@@ -158,37 +172,273 @@ class RBF:
         return np.einsum("fl,lk->fk", phi, self.solve)
 
 
-def sample_rbf(rig, samples, settings: dict) -> tuple[RBF, list] | tuple[None, list]:
-    """The RBF over a method's sample poses (the distinct poses its samples use).
+@dataclass(frozen=True)
+class Linear:
+    """Piecewise-linear interpolation over a pose space of one rotation.
+
+    The points (rest at 0 and the K samples, wrapped to (-pi, pi]) are sorted;
+    ``c`` is the partition of unity of the hat functions over them, and beyond
+    the outermost point on either side that point's weight is 1 (it *holds*).
+    Weights lie in [0, 1], sum to 1 and are exact at the points; a point added
+    beyond the last one leaves the weights below the old last point as they were.
+
+    Attributes
+    ----------
+    space : PoseSpace, of one rotation channel
+    points : (K+1, 1) float, ``points[0]`` is the rest pose
+    knots : (K+1,) float, the points' wrapped angles, increasing
+    order : (K+1,) int, the point at each knot
+    """
+
+    space: PoseSpace
+    points: np.ndarray
+    knots: np.ndarray
+    order: np.ndarray
+
+    @classmethod
+    def build(cls, space: PoseSpace, sample_points: np.ndarray, names: list) -> Linear:
+        """Interpolation over ``sample_points`` (K, 1), named ``names`` for errors."""
+        if space.is_rotation.tolist() != [True]:
+            raise InputError(
+                f"interpolation 'linear' needs a pose space of one rotation; its channels are "
+                f"{describe_channels(space)}; expected sample poses that name one rotation "
+                "(or interpolation=gaussian)"
+            )
+        points = np.vstack([np.zeros((1, 1)), sample_points])
+        labels = ["the rest pose"] + [f"pose {n!r}" for n in names]
+        dist = space.distances(points, points)
+        np.fill_diagonal(dist, np.inf)
+        _refuse_coincident(dist, labels)
+        angle = wrap_angle(points[:, 0])
+        order = np.argsort(angle, kind="stable")
+        return cls(space, points, angle[order], order)
+
+    def weights(self, poses: Poses) -> np.ndarray:
+        """``c(X)`` for every frame, (F, K+1); column 0 weighs the rest pose."""
+        x = wrap_angle(self.space.vectors(poses)[:, 0])
+        knots = self.knots
+        i = np.clip(np.searchsorted(knots, x, side="right") - 1, 0, len(knots) - 2)
+        lo, hi = knots[i], knots[i + 1]
+        t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+        c = np.zeros((len(x), len(knots)))
+        frames = np.arange(len(x))
+        c[frames, self.order[i]] = 1.0 - t
+        c[frames, self.order[i + 1]] = t
+        return c
+
+
+def describe_channels(space: PoseSpace) -> str:
+    """``bone 'lower' rotation, bone 'hand' translation (3 components)``."""
+    if not space.channels:
+        return "none"
+    names = ", ".join(f"bone {space.bone_names[b]!r} {ch}" for b, ch in space.channels)
+    count = len(space.is_rotation)
+    return f"{names} ({count} component{'' if count == 1 else 's'})"
+
+
+def drivers(parent: np.ndarray, bones) -> np.ndarray:
+    """The joints that drive vertices weighted on ``bones`` (J): the bones on
+    the paths from the lowest common ancestor of J (excluded) down to each
+    bone of J (included); where J has no common ancestor, the paths from each
+    tree's root (included); J itself where that leaves nothing (one bone).
+
+    Parameters
+    ----------
+    parent : (B,) int, -1 for a root
+    bones : iterable of int, J
+
+    Returns
+    -------
+    (d,) int, sorted
+    """
+    chains = []  # per bone of J, the bone and its ancestors, upwards
+    for b in sorted({int(j) for j in bones}):
+        chain = [b]
+        while parent[chain[-1]] >= 0:
+            chain.append(int(parent[chain[-1]]))
+        chains.append(chain)
+    if not chains:
+        return np.zeros(0, dtype=np.int64)
+    common = set(chains[0]).intersection(*chains[1:])
+    found = set()
+    if not common:
+        found = set().union(*chains)
+    else:
+        lowest = next(b for b in chains[0] if b in common)
+        for chain in chains:
+            found.update(chain[: chain.index(lowest)])
+    if not found:
+        found = {chain[0] for chain in chains}
+    return np.array(sorted(found), dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Group:
+    """Vertices that share one interpolation under ``pose_space=per_cluster``.
+
+    Attributes
+    ----------
+    label : str, for messages (``cluster 'elbow' of part 'arm'``)
+    path : str, its JSON path, for messages
+    vertices : (m,) int, flat vertex indices
+    """
+
+    label: str
+    path: str
+    vertices: np.ndarray
+
+
+@dataclass(frozen=True)
+class Scope:
+    """One interpolation and the method's sample poses it weighs.
+
+    Attributes
+    ----------
+    interpolation : `RBF` or `Linear`
+    poses : (K,) int, indices into the method's sample poses: column k + 1 of
+        the interpolation's weights is pose ``poses[k]``
+    """
+
+    interpolation: RBF | Linear
+    poses: np.ndarray
+
+
+@dataclass(frozen=True)
+class Interpolations:
+    """A method's sample weights over pose space.
+
+    Attributes
+    ----------
+    names : list of str, the method's sample poses (the distinct poses its samples use)
+    scopes : list of `Scope`
+    group_scope : (G,) int, each group's scope (-1: the group has no sample)
+    space : PoseSpace or None, every channel a scope reads (their scales must be > 0)
+    """
+
+    names: list
+    scopes: list
+    group_scope: np.ndarray
+    space: PoseSpace | None
+
+    def check_scales(self, poses: Poses, labels) -> None:
+        if self.space is not None:
+            self.space.check_scales(poses, labels)
+
+    def weights(self, poses: Poses) -> list:
+        """Per scope, the sample weights without the rest pose's, (F, K) each."""
+        return [scope.interpolation.weights(poses)[:, 1:] for scope in self.scopes]
+
+
+_ORDER = {ROTATION: 0, TRANSLATION: 1, SCALE: 2}
+
+
+def interpolations(rig, samples, groups: list, settings: dict) -> Interpolations:
+    """The interpolations of a method's samples, by its ``pose_space`` and
+    ``interpolation`` settings.
 
     Parameters
     ----------
     rig : model.RigData
     samples : model.Samples
-    settings : dict with ``rbf_width`` and ``rbf_regularization``
+    groups : list of `Group`; under ``pose_space=global`` every group gets the one scope
+    settings : dict with ``pose_space``, ``interpolation``, ``rbf_width`` and
+        ``rbf_regularization``
 
-    Returns
-    -------
-    (RBF or None when there are no samples, list of pose names in RBF order)
+    Raises
+    ------
+    InputError
+        Two sample poses (or one and the rest pose) at distance 0 in a scope's
+        space; ``linear`` on a space that is not one rotation; a singular RBF.
     """
     names = samples.poses
     if not names:
-        return None, names
+        return Interpolations(names, [], np.full(len(groups), -1), None)
     named = {(b, ch) for n in names for b, ch in rig.pose_channels[n]}
-    order = {ROTATION: 0, TRANSLATION: 1, SCALE: 2}
-    channels = sorted(named, key=lambda bc: (bc[0], order[bc[1]]))
+    channels = sorted(named, key=lambda bc: (bc[0], _ORDER[bc[1]]))
     space = PoseSpace(channels, rig.size, rig.skeleton.names)
     poses = rig.named_poses(names)
     try:
         space.check_scales(poses, lambda i: f"pose {names[i]!r}")
-        rbf = RBF.build(
-            space,
-            space.vectors(poses),
-            names,
-            rbf_width=settings.get("rbf_width"),
-            rbf_regularization=settings.get("rbf_regularization") or 0.0,
-        )
     except InputError as exc:
-        exc.file, exc.path = exc.file or rig.file, exc.path or "poses"
+        exc.file, exc.path = rig.file, "poses"
         raise
-    return rbf, names
+    vectors = space.vectors(poses)  # (K, D)
+    if settings.get("pose_space") == "global":
+        try:
+            interpolation = _build(space, vectors, names, settings)
+        except InputError as exc:
+            if settings.get("interpolation") == "linear" and len(space.is_rotation) != 1:
+                exc.message = f"the rig's one pose space of {samples.source}: {exc.message}"
+                exc.path = samples.source
+            exc.file, exc.path = rig.file, exc.path or "poses"
+            raise
+        scope = Scope(interpolation, np.arange(len(names)))
+        return Interpolations(names, [scope], np.zeros(len(groups), dtype=np.int64), space)
+
+    # Each channel's columns in the pose vectors.
+    width = [1 if ch == ROTATION else 2 for _, ch in channels]
+    start = np.concatenate([[0], np.cumsum(width)])
+    pose_index = np.array([names.index(p) for p in samples.pose], dtype=np.int64)
+    scopes, found, group_scope, used = [], {}, np.full(len(groups), -1), set()
+    for g, group in enumerate(groups):
+        has = np.zeros(len(names), dtype=bool)
+        has[pose_index[np.isin(samples.vertex, group.vertices)]] = True
+        ks = np.nonzero(has)[0]
+        if not len(ks):
+            continue
+        bones = np.nonzero(np.any(rig.weights[group.vertices] > 0, axis=0))[0]
+        driving = set(drivers(rig.skeleton.parent, bones).tolist())
+        chosen = [i for i, (b, _) in enumerate(channels) if b in driving]
+        key = (tuple(chosen), tuple(ks.tolist()))
+        if key not in found:
+            sub = PoseSpace([channels[i] for i in chosen], rig.size, rig.skeleton.names)
+            columns = [c for i in chosen for c in range(start[i], start[i + 1])]
+            points = vectors[np.ix_(ks, columns)]
+            group_names = [names[k] for k in ks]
+            _refuse_coincident_in_group(rig, samples, group, sub, points, group_names, driving)
+            try:
+                interpolation = _build(sub, points, group_names, settings)
+            except InputError as exc:
+                exc.message = f"{group.label}: {exc.message}"
+                exc.file, exc.path = rig.file, group.path
+                raise
+            found[key] = len(scopes)
+            scopes.append(Scope(interpolation, ks))
+            used.update(chosen)
+        group_scope[g] = found[key]
+    union = PoseSpace([channels[i] for i in sorted(used)], rig.size, rig.skeleton.names)
+    return Interpolations(names, scopes, group_scope, union if used else None)
+
+
+def _build(space, points, names, settings):
+    """An `RBF` or a `Linear` interpolation, by ``settings``."""
+    if settings.get("interpolation") == "linear":
+        return Linear.build(space, points, names)
+    return RBF.build(
+        space,
+        points,
+        names,
+        rbf_width=settings.get("rbf_width"),
+        rbf_regularization=settings.get("rbf_regularization") or 0.0,
+    )
+
+
+def _refuse_coincident_in_group(rig, samples, group, space, points, names, driving) -> None:
+    """Refuse a group's restricted sample at distance 0 from the rest pose or
+    from another one, naming the group, both poses and the channels it sees."""
+    points = np.vstack([np.zeros((1, points.shape[1])), points])
+    dist = space.distances(points, points)
+    np.fill_diagonal(dist, np.inf)
+    if not np.any(dist == 0.0):
+        return
+    k, l = sorted(int(i) for i in np.argwhere(dist == 0.0)[0])
+    labels = ["the rest pose"] + [f"pose {n!r}" for n in names]
+    bones = ", ".join(repr(rig.skeleton.names[b]) for b in sorted(driving))
+    raise InputError(
+        f"{group.label}: {labels[k]} and {labels[l]} are the same point in its pose space "
+        f"(the joints that drive it: bones {bones}; channels: {describe_channels(space)}); "
+        "expected sample poses that move those joints, each differently "
+        "(or pose_space=global)",
+        file=rig.file,
+        path=samples.path(names[l - 1], group.vertices),
+    )

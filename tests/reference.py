@@ -1,5 +1,7 @@
-"""A slow, loop-per-vertex implementation of SPEC §2-3, written separately from
-the engine so the engine's vectorized code can be checked against it."""
+"""A slow, loop-per-vertex implementation of docs/method.md (transforms, LBS,
+pose space in both scopes and both interpolations, PSD, CCM with per-cluster
+tension), written separately from the engine so the engine's vectorized code
+can be checked against it."""
 
 from __future__ import annotations
 
@@ -104,24 +106,80 @@ def pose_distance(a, b):
     return math.sqrt(total)
 
 
-def rbf_weights(rig, samples_key, pose, settings):
-    """c(X) over the rest pose and the method's sample poses."""
+def sample_names(rig, samples_key):
     names = []
     for s in rig.get(samples_key, []):
         if s["pose"] not in names:
             names.append(s["pose"])
-    if not names:
-        return names, []
+    return names
+
+
+def named_channels(rig, names):
     channels = []
     for n in names:
         for bone, chans in rig["poses"][n].items():
             for ch in ("rotation", "translation", "scale"):
                 if ch in chans and (bone, ch) not in channels:
                     channels.append((bone, ch))
+    return channels
+
+
+def ancestors(rig, bone):
+    """The bone and its ancestors, upwards."""
+    parent = {b["name"]: b.get("parent") for b in rig["bones"]}
+    out = [bone]
+    while parent[out[-1]] is not None:
+        out.append(parent[out[-1]])
+    return out
+
+
+def driving_bones(rig, bones):
+    """Bones on the paths from the lowest common ancestor (excluded) down to
+    each of ``bones``; from each root where there is none; ``bones`` if empty."""
+    chains = [ancestors(rig, b) for b in bones]
+    common = [b for b in chains[0] if all(b in c for c in chains)]
+    out = set()
+    for chain in chains:
+        for b in chain:
+            if common and b == common[0]:
+                break
+            out.add(b)
+    return out or set(bones)
+
+
+def wrap(angle):
+    while angle > math.pi:
+        angle -= 2 * math.pi
+    while angle <= -math.pi:
+        angle += 2 * math.pi
+    return angle
+
+
+def interpolate(rig, channels, names, pose, settings):
+    """c(X) over the rest pose and ``names`` restricted to ``channels``; a
+    list, c[0] for the rest pose."""
     points = [pose_vector(rig, channels, {})] + [
         pose_vector(rig, channels, rig["poses"][n]) for n in names
     ]
     k = len(points)
+    x = pose_vector(rig, channels, pose)
+    if settings.get("interpolation", "gaussian") == "linear":
+        assert len(x) == 1 and channels[0][1] == "rotation"
+        knots = sorted(range(k), key=lambda i: wrap(points[i][0][1]))
+        xs = [wrap(points[i][0][1]) for i in knots]
+        v = wrap(x[0][1])
+        c = [0.0] * k
+        if v <= xs[0]:
+            c[knots[0]] = 1.0
+        elif v >= xs[-1]:
+            c[knots[-1]] = 1.0
+        else:
+            for j in range(k - 1):
+                if xs[j] <= v <= xs[j + 1]:
+                    t = (v - xs[j]) / (xs[j + 1] - xs[j])
+                    c[knots[j]], c[knots[j + 1]] = 1 - t, t
+                    break
+        return c
     dist = np.array([[pose_distance(points[i], points[j]) for j in range(k)] for i in range(k)])
     sigma = settings.get("rbf_width")
     if sigma is None:
@@ -129,29 +187,75 @@ def rbf_weights(rig, samples_key, pose, settings):
     phi = np.exp(-((dist / sigma) ** 2))
     lam = settings.get("rbf_regularization", 0)
     a = phi + lam * np.diag([0] + [1] * (k - 1))
-    x = pose_vector(rig, channels, pose)
     px = np.array([math.exp(-((pose_distance(x, p) / sigma) ** 2)) for p in points])
-    return names, np.linalg.solve(a, px)
+    return list(np.linalg.solve(a, px))
+
+
+def cluster_group(rig, p, i):
+    """The vertices of the clusters of part ``p`` that chain to vertex ``i``
+    by shared vertices."""
+    clusters = [set(c["vertices"]) for c in rig["parts"][p].get("clusters", [])]
+    group = {i}
+    grown = True
+    while grown:
+        grown = False
+        for c in clusters:
+            if c & group and not c <= group:
+                group |= c
+                grown = True
+    return group
+
+
+def rbf_weights(rig, samples_key, pose, settings, group=None):
+    """{pose name: c_k(X)} for the method's sample poses (the rest pose left
+    out). ``group``: (part index, vertex set) under pose_space=per_cluster;
+    None, or pose_space=global: the whole rig."""
+    names = sample_names(rig, samples_key)
+    if not names:
+        return {}
+    channels = named_channels(rig, names)
+    if group is not None and settings.get("pose_space", "per_cluster") == "per_cluster":
+        p, members = group
+        part = rig["parts"][p]
+        weight_maps = list(part["weights"]) + list(part.get("interior_weights", []))
+        bones = sorted({b for v in members for b, w in weight_maps[v].items() if w > 0})
+        drive = driving_bones(rig, bones)
+        channels = [(b, ch) for b, ch in channels if b in drive]
+        names = [
+            n
+            for n in names
+            if any(
+                s["pose"] == n
+                and s["part"] == part["name"]
+                and any(int(k) in members for k in s["positions"])
+                for s in rig.get(samples_key, [])
+            )
+        ]
+        if not names:
+            return {}
+    c = interpolate(rig, channels, names, pose, settings)
+    return dict(zip(names, c[1:], strict=True))
 
 
 def psd(rig, pose, settings=None):
     settings = {**rig.get("settings", {}), **(settings or {})}
     world = world_matrices(rig, pose)
     bind = world_matrices(rig, {})
-    names, c = rbf_weights(rig, "psd_shapes", pose, settings)
     verts = vertices(rig)
     out = []
     part_index = {part["name"]: p for p, part in enumerate(rig["parts"])}
     for p, i, v0, w in verts:
         total = v0.copy()
-        for shape in rig.get("psd_shapes", []):
-            if part_index[shape["part"]] != p or str(i) not in shape["positions"]:
+        shapes = [s for s in rig.get("psd_shapes", []) if part_index[s["part"]] == p]
+        named = {int(k) for s in shapes for k in s["positions"]}
+        c = rbf_weights(rig, "psd_shapes", pose, settings, (p, named)) if i in named else {}
+        for shape in shapes:
+            if str(i) not in shape["positions"]:
                 continue
-            k = names.index(shape["pose"])
             mk = blend(w, world_matrices(rig, rig["poses"][shape["pose"]]), bind)
             s = np.array(shape["positions"][str(i)], float)
             delta = apply(np.linalg.inv(mk), s) - v0
-            total = total + c[k + 1] * delta
+            total = total + c[shape["pose"]] * delta
         out.append(apply(blend(w, world, bind), total))
     return np.array(out)
 
@@ -161,21 +265,22 @@ def cluster_positions(rig, pose, settings):
     corrected, others at LBS. Returns {(part, i): xy}."""
     world = world_matrices(rig, pose)
     bind = world_matrices(rig, {})
-    names, c = rbf_weights(rig, "cluster_samples", pose, settings)
     part_index = {part["name"]: p for p, part in enumerate(rig["parts"])}
     out = {}
     for p, i, v0, w in vertices(rig):
         pos = apply(blend(w, world, bind), v0)
+        group = (p, cluster_group(rig, p, i))
+        c = rbf_weights(rig, "cluster_samples", pose, settings, group)
         for sample in rig.get("cluster_samples", []):
             if part_index[sample["part"]] != p or str(i) not in sample["positions"]:
                 continue
-            k = names.index(sample["pose"])
+            k = sample["pose"]
             s = np.array(sample["positions"][str(i)], float)
             xk = world_matrices(rig, rig["poses"][sample["pose"]])
             for j, wj in w.items():
                 if wj > 0:
                     d = apply(np.linalg.inv(xk[j]), s) - apply(np.linalg.inv(bind[j]), v0)
-                    pos = pos + wj * c[k + 1] * (world[j][:2, :2] @ d)
+                    pos = pos + wj * c[k] * (world[j][:2, :2] @ d)
         out[(p, i)] = pos
     return out
 
@@ -198,7 +303,10 @@ def hermite(pa, ma, pb, mb, h, u):
 
 
 def closed_spline(points, alpha, q):
+    """Knot spacings and tangents of a closed cardinal spline; ``q`` a tension
+    per point (a list) or one for all."""
     m = len(points)
+    q = list(q) if isinstance(q, list | tuple) else [q] * m
     spacing = [np.linalg.norm(points[(i + 1) % m] - points[i]) ** alpha for i in range(m)]
     spacing = [
         s if np.linalg.norm(points[(i + 1) % m] - points[i]) > 0 else 0.0
@@ -208,7 +316,7 @@ def closed_spline(points, alpha, q):
     fill = sum(nonzero) / len(nonzero) if nonzero else 1.0
     spacing = [s if s > 0 else fill for s in spacing]
     tangents = [
-        (1 - q) * (points[(i + 1) % m] - points[i - 1]) / (spacing[i - 1] + spacing[i])
+        (1 - q[i]) * (points[(i + 1) % m] - points[i - 1]) / (spacing[i - 1] + spacing[i])
         for i in range(m)
     ]
     return spacing, tangents
@@ -246,8 +354,16 @@ def ccm(rig, pose, settings=None):
         if len(fixed) >= 3 and free:
             P = [current[i] for i in fixed]
             PB = [bind[i] for i in fixed]
-            spacing, tang = closed_spline(P, alpha, q)
-            spacing_b, tang_b = closed_spline(PB, alpha, q)
+            # A cluster's own tension at its vertices, the method's elsewhere.
+            own = {
+                v: c["tension"]
+                for c in part.get("clusters", [])
+                if c.get("tension") is not None
+                for v in c["vertices"]
+            }
+            qs = [own.get(i, q) for i in fixed]
+            spacing, tang = closed_spline(P, alpha, qs)
+            spacing_b, tang_b = closed_spline(PB, alpha, qs)
             m = len(fixed)
             for s in range(m):
                 a, b = fixed[s], fixed[(s + 1) % m]

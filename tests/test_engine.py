@@ -102,6 +102,8 @@ POSES = [
         {"tension": 0, "parameterization": "centripetal", "free_parameter": "lbs"},
         {"detail": False},
         {"rbf_width": 0.8, "rbf_regularization": 0.1},
+        {"pose_space": "global"},
+        {"pose_space": "global", "tension": 0.5, "rbf_width": 0.8},
     ],
 )
 def test_ccm_matches_reference(pose, settings):
@@ -119,6 +121,8 @@ def test_lbs_and_psd_match_reference(pose):
     assert np.abs(at_pose(rig, pose, "psd") - reference.psd(rig, pose)).max() < 1e-9
     ours = at_pose(rig, pose, "psd:rbf_width=0.5")
     assert np.abs(ours - reference.psd(rig, pose, {"rbf_width": 0.5})).max() < 1e-9
+    ours = at_pose(rig, pose, "psd:pose_space=global")
+    assert np.abs(ours - reference.psd(rig, pose, {"pose_space": "global"})).max() < 1e-9
 
 
 # -- skeleton and transforms ----------------------------------------------------

@@ -47,6 +47,7 @@ CCM_SETTINGS = [
     {"detail": False},
     {"free_parameter": "lbs", "detail": False, "parameterization": "centripetal"},
     {"tension": 0.5, "parameterization": "uniform"},
+    {"pose_space": "global"},
 ]
 
 
@@ -112,7 +113,9 @@ def test_crowd_rig_is_valid_and_exercises_every_path():
     assert len(set(data.skeleton.parent.tolist())) > 2  # a tree, not a chain
     assert len(data.cluster_samples.poses) > 4 and len(data.psd_shapes.poses) > 4
     ccm = parse_spec("ccm").build(data)
-    assert ccm.spline is not None and not ccm.warnings
+    # Parts without a cluster are named (ccm suggest); none has too few fixed vertices.
+    assert ccm.spline is not None
+    assert all("no control cluster" in w for w in ccm.warnings)
     # CCM's LBS may skip free vertices whose parts have no interior vertices.
     plain = [p for p in data.parts if not p.n_interior]
     skipped = ~ccm.skinning.wanted
@@ -137,6 +140,8 @@ def test_lbs_and_psd_on_the_crowd_rig_match_reference(seed):
     pose = crowd_pose(CROWD, seed)
     assert np.abs(at_pose(CROWD, pose, "lbs") - reference.lbs(CROWD, pose)).max() < 1e-9
     assert np.abs(at_pose(CROWD, pose, "psd") - reference.psd(CROWD, pose)).max() < 1e-9
+    ours, settings = at_pose(CROWD, pose, "psd:pose_space=global"), {"pose_space": "global"}
+    assert np.abs(ours - reference.psd(CROWD, pose, settings)).max() < 1e-9
 
 
 def test_ccm_at_its_cluster_sample_poses_on_the_crowd_rig():

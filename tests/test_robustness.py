@@ -178,7 +178,7 @@ def test_every_bind_vertex_at_one_point_is_refused(tmp_path):
         ({"lower": {"rotation": 0}}, "the rest pose and pose 'twist'"),
     ],
 )
-@pytest.mark.parametrize("spec", ["psd", "ccm"])
+@pytest.mark.parametrize("spec", ["psd:pose_space=global", "ccm:pose_space=global"])
 def test_sample_poses_at_one_point_are_refused_naming_both(tmp_path, spec, twist, names):
     rig = strip_rig()
     rig["poses"]["twist"] = twist
@@ -186,7 +186,7 @@ def test_sample_poses_at_one_point_are_refused_naming_both(tmp_path, spec, twist
     assert "rig.json" in line and names in line and "same point in pose space" in line
 
 
-@pytest.mark.parametrize("spec", ["psd", "ccm"])
+@pytest.mark.parametrize("spec", ["psd", "psd:pose_space=global", "ccm:pose_space=global"])
 def test_nearly_coincident_sample_poses_are_refused_naming_them(tmp_path, spec):
     """Distinct, but so close that Phi is singular to working precision: its
     inverse turned the samples into weights of 1e8 before this was checked."""
@@ -205,7 +205,7 @@ def test_an_rbf_width_that_makes_phi_singular_is_refused(tmp_path, spec):
     assert "rig.json" in line and "singular" in line and "rbf_width" in line
 
 
-@pytest.mark.parametrize("spec", ["psd", "ccm"])
+@pytest.mark.parametrize("spec", ["psd", "psd:pose_space=global", "ccm:pose_space=global"])
 def test_regularization_makes_close_poses_computable(spec):
     rig = strip_rig()
     rig["poses"]["twist"] = {"lower": {"rotation": 80 + 1e-7}}

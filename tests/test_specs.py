@@ -108,6 +108,8 @@ def test_expected_value_follows_each_field():
         "tension": "a tension in [-1, 1]",
         "parameterization": "chord, centripetal or uniform",
         "free_parameter": "bind or lbs",
+        "pose_space": "per_cluster or global",
+        "interpolation": "gaussian or linear",
         "detail": "true or false",
         "rbf_width": "a width > 0 or null",
         "rbf_regularization": "a regularization >= 0",
@@ -116,6 +118,7 @@ def test_expected_value_follows_each_field():
 
 CANDIDATES = [-2, -1, -0.5, 0, 1e-9, 0.5, 1, 3, True, False, None]
 CANDIDATES += ["chord", "centripetal", "uniform", "bind", "lbs", "arc"]
+CANDIDATES += ["per_cluster", "global", "gaussian", "linear"]
 
 
 @pytest.mark.parametrize("key", list(Settings.model_fields))

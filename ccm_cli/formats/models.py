@@ -175,6 +175,13 @@ class Cluster(_Model):
         description="Indices into the part's outline, unique.",
         json_schema_extra={"uniqueItems": True},
     )
+    tension: Annotated[Number | None, Noun("a tension")] = Field(
+        None,
+        ge=-1,
+        le=1,
+        description="Cardinal spline tension q at this cluster's vertices (CCM); null: the "
+        "method's `tension`. Clusters that share a vertex set the same tension.",
+    )
 
 
 class Part(_Model):
@@ -253,6 +260,17 @@ class Settings(_Model):
         "bind",
         description="Arc length that places free vertices on the spline: the bind outline, "
         "or the current LBS outline (the paper's wording).",
+    )
+    pose_space: Literal["per_cluster", "global"] = Field(
+        "per_cluster",
+        description="Pose space of the sample interpolation (PSD, CCM): per_cluster, each "
+        "control cluster and each part's PSD shapes over the joints that drive its vertices; "
+        "global, one pose space of every sample pose for the whole rig.",
+    )
+    interpolation: Literal["gaussian", "linear"] = Field(
+        "gaussian",
+        description="Sample weights over pose space (PSD, CCM): a Gaussian RBF, or piecewise "
+        "linear over a pose space of one rotation, holding the outermost sample beyond it.",
     )
     detail: Flag = Field(
         True, description="Keep each free vertex's bind offset from the bind-pose spline."

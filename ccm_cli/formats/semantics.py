@@ -1,9 +1,9 @@
 """What a rig or an animation must satisfy beyond the shape of each field
 (SPEC §4, §6): unique names, names that resolve (parents, weight maps, poses,
 samples, tracks), a forest of bones, weights that sum to 1 (within
-`tol.WEIGHT_SUM`; the engine divides them by their sum, SPEC §3), indices in
-range, sample vertices in a cluster, no vertex sampled twice in a pose, key
-times that increase.
+`tol.WEIGHT_SUM`; the engine divides them by their sum, docs/method.md), indices
+in range, sample vertices in a cluster, no vertex sampled twice in a pose, one
+tension per cluster vertex, key times that increase.
 
 Each check takes a parsed model and returns every problem as (location,
 message). The checks on large arrays decide for all items at once whether
@@ -161,6 +161,8 @@ def _part_problems(rig: Rig) -> list[Problem]:
                     )
                 else:
                     first[vertex] = k
+        if any(cluster.tension is not None for cluster in part.clusters):
+            found += _tension_problems(part, at)
         n = n_outline + n_interior
         if part.triangles and max(map(max, part.triangles)) >= n:
             for t, triangle in enumerate(part.triangles):
@@ -168,6 +170,29 @@ def _part_problems(rig: Rig) -> list[Problem]:
                     if vertex >= n:
                         what = "outline and interior vertices" if n_interior else "outline vertices"
                         found.append(((*at, "triangles", t, k), _out_of_range(vertex, n, what)))
+    return found
+
+
+def _tension_problems(part: Part, at: tuple) -> list[Problem]:
+    """A vertex in two clusters that set different tensions has no one tension."""
+    found: list[Problem] = []
+    first: dict[int, int] = {}  # vertex -> the first cluster that sets its tension
+    for c, cluster in enumerate(part.clusters):
+        if cluster.tension is None:
+            continue
+        for vertex in cluster.vertices:
+            other = first.setdefault(vertex, c)
+            if other != c and part.clusters[other].tension != cluster.tension:
+                found.append(
+                    (
+                        (*at, "clusters", c, "tension"),
+                        f"vertex {vertex} is also in cluster "
+                        f"{describe(part.clusters[other].name)} (tension "
+                        f"{num(part.clusters[other].tension)}), which sets another tension; "
+                        f"expected one tension per vertex, got {num(cluster.tension)}",
+                    )
+                )
+                break
     return found
 
 

@@ -1,12 +1,15 @@
-"""The control cluster method (Bukatov, Gridchina and Zastavnoy 2013), SPEC §3.
+"""The control cluster method (Bukatov, Gridchina and Zastavnoy 2013),
+docs/method.md "CCM".
 
 Control-cluster vertices get sample corrections in bone-local space,
-interpolated over pose space; every other fixed vertex (bound to one bone) moves
-rigidly by LBS; the free vertices between them lie on a closed cardinal spline
-through the fixed vertices, at their bind (or current LBS) arc-length fraction,
-plus their bind offset from the bind-pose spline carried in the spline's moving
-frame (``detail``). Interior mesh vertices (SPEC §6) follow the outline's
-corrections by mean value coordinates.
+interpolated over pose space (by default each cluster over the joints that
+drive it: `posespace.interpolations`); every other fixed vertex (bound to one
+bone) moves rigidly by LBS; the free vertices between them lie on a closed
+cardinal spline through the fixed vertices (tension q, or a cluster's own at
+its vertices), at their bind (or current LBS) arc-length fraction, plus their
+bind offset from the bind-pose spline carried in the spline's moving frame
+(``detail``). Interior mesh vertices (docs/method.md "Meshes") follow the
+outline's corrections by mean value coordinates.
 
 How a chunk is evaluated (docs/performance.md): LBS of the vertices whose
 positions it needs (`lbs.Skinning`; free vertices only where the spline is not
@@ -37,13 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccm_cli import splines, tol, transforms
+from ccm_cli import posespace, splines, tol, transforms
 from ccm_cli.errors import InputError
 from ccm_cli.geometry import mean_value_coordinates
-from ccm_cli.layout import CLUSTER, RIGID
+from ccm_cli.layout import CLUSTER, FREE, RIGID
 from ccm_cli.methods import Chunk, Method, register
 from ccm_cli.methods.lbs import Skinning
-from ccm_cli.posespace import sample_rbf
 
 #: A block of free vertices costs this much beyond its products, in (free
 #: vertex x basis column) units: ~15 numpy calls (~25 us) against the 8F
@@ -125,6 +127,8 @@ class _Spline:
     u_bind : (r,) float, bind arc-length fraction
     offset : (2, r) float, bind offset from the bind spline in its (T_B, N_B) frame
     tangent_bind : (2, r) float, T_B
+    tension : float, or (S, 2) float: q at each segment's P_a and P_b (where a
+        cluster sets its own)
     """
 
     outlines: list
@@ -132,6 +136,7 @@ class _Spline:
     near: np.ndarray
     which: np.ndarray
     flat: np.ndarray
+    tension: float | np.ndarray = 0.0
     blocks: list | None = None
     u_bind: np.ndarray | None = None
     offset: np.ndarray | None = None
@@ -145,6 +150,8 @@ class CCM(Method):
         "tension",
         "parameterization",
         "free_parameter",
+        "pose_space",
+        "interpolation",
         "detail",
         "rbf_width",
         "rbf_regularization",
@@ -158,6 +165,14 @@ class CCM(Method):
         self.lbs_parameter = settings["free_parameter"] == "lbs"
         self.eps = tol.TANGENT * rig.size
         self._build_clusters()
+        for part, members in zip(rig.parts, rig.clusters, strict=True):
+            if not len(members) and np.any(rig.kinds[part.outline] == FREE):
+                self.warnings.append(
+                    f"part {part.name!r} has free outline vertices but no control cluster: "
+                    "CCM puts them on a spline through its rigid vertices alone, which can "
+                    "lose much of the area at a joint; `ccm suggest` proposes clusters and "
+                    "samples for it"
+                )
         outlines = [self._build_outline(part) for part in rig.parts]
         self.spline = self._build_spline(rig.parts, outlines)
         # LBS where the result needs it: not at free vertices that the spline
@@ -177,9 +192,11 @@ class CCM(Method):
     def _build_clusters(self) -> None:
         rig = self.rig
         samples = rig.cluster_samples
-        self.rbf, names = sample_rbf(rig, samples, self.settings)
+        groups = _cluster_groups(rig)
+        self.pose_weights = posespace.interpolations(rig, samples, groups, self.settings)
+        names = self.pose_weights.names
         self.vertices = np.unique(samples.vertex)
-        if self.rbf is None:
+        if not names:
             return
         # Only the bones that carry weight on a sampled cluster vertex matter.
         w = rig.weights[self.vertices]
@@ -217,10 +234,25 @@ class CCM(Method):
         self.own_bones = self.bones[own]  # (v, I)
         self.own_weights = np.take_along_axis(cw, own, axis=1)
         self.delta_own = np.take_along_axis(self.delta, own[None, :, :, None], axis=2)
+        # Per scope of the interpolation, its sampled vertices (rows of
+        # self.vertices) and their deltas at its poses. Every sampled vertex
+        # is in a cluster, so in a group with samples.
+        group_of = np.full(rig.n, -1)
+        for g, group in enumerate(groups):
+            group_of[group.vertices] = g
+        scope_of = self.pose_weights.group_scope[group_of[self.vertices]]
+        self.scope_rows = []
+        for k, scope in enumerate(self.pose_weights.scopes):
+            rows = np.nonzero(scope_of == k)[0]
+            self.scope_rows.append((rows, self.delta_own[scope.poses][:, rows]))
+        # One scope over every vertex and pose (pose_space=global, or one
+        # joint): the corrections are one product, as global ones are.
+        self.one_scope = len(self.scope_rows) == 1 and len(self.scope_rows[0][0]) == len(
+            self.vertices
+        )
 
     def check(self, chunk: Chunk) -> None:
-        if self.rbf is not None:
-            self.rbf.space.check_scales(chunk.poses, lambda i: f"frame {chunk.frames[i]}")
+        self.pose_weights.check_scales(chunk.poses, lambda i: f"frame {chunk.frames[i]}")
 
     # -- free vertices ----------------------------------------------------
 
@@ -275,12 +307,19 @@ class CCM(Method):
             rows, columns = outline.rows.stop, outline.columns.stop
         controls, near = np.unique(np.concatenate(near), return_inverse=True)
         flat = np.concatenate(flat)
+        near = near.reshape(-1, 4)
+        tension = self.tension
+        if any(cluster.tension is not None for cluster in rig.cluster_list):
+            # q of each fixed vertex: its cluster's, else the method's.
+            q = np.where(np.isnan(rig.tension), self.tension, rig.tension)
+            tension = q[controls[near[:, 1:3]]]  # (S, 2): at P_a and P_b
         spline = _Spline(
             outlines=splined,
             controls=controls,
-            near=near.reshape(-1, 4),
+            near=near,
             which=np.concatenate(which),
             flat=flat,
+            tension=tension,
         )
         bind = rig.rest[None]  # (1, n, 2)
         pairs = bind.view(np.complex128)[..., 0]
@@ -326,7 +365,7 @@ class CCM(Method):
         mvc = mean_value_coordinates(rig.rest[part.outline], rig.rest[part.interior])
         free = outline.free if outline is not None else np.zeros(0, dtype=np.int64)
         inside = (self.vertices >= part.start) & (self.vertices < part.start + part.n_outline)
-        if self.rbf is None:
+        if not self.pose_weights.names:
             inside[:] = False
         clusters = np.nonzero(inside)[0]
         columns = np.concatenate([free, self.vertices[clusters] - part.start])
@@ -371,7 +410,7 @@ class CCM(Method):
                     points[:, part.start + outline.fixed], alpha=self.alpha
                 )
                 spacing[:, outline.columns] = every[:, outline.near[:, :3]]
-        return splines.hermite_ends(windows, spacing, tension=self.tension)
+        return splines.hermite_ends(windows, spacing, tension=spline.tension)
 
     def _block_spline(self, spline, block, ends, u):
         """Points and (with ``detail``) u-derivatives of the spline at a
@@ -473,7 +512,7 @@ class CCM(Method):
                 [self._fractions(o, pairs[:, p.outline]) for p, o in spline.outlines], axis=1
             )
         correction = None
-        if self.rbf is not None and len(self.vertices):
+        if self.pose_weights.names and len(self.vertices):
             correction = self._cluster_corrections(chunk)
             out[:, self.vertices] += correction
         if spline is not None:
@@ -502,8 +541,13 @@ class CCM(Method):
     def _cluster_corrections(self, chunk: Chunk) -> np.ndarray:
         """``sum_j w_j W_j sum_k c_k d_kj`` per cluster vertex, (F, v, 2), over
         each vertex's own influences only."""
-        c = self.rbf.weights(chunk.poses)[:, 1:]
-        local = np.einsum("fk,kvid->fvid", c, self.delta_own)  # (F, v, I, 2)
+        weights = self.pose_weights.weights(chunk.poses)  # per scope, (F, K_s)
+        if self.one_scope:
+            local = np.einsum("fk,kvid->fvid", weights[0], self.delta_own)  # (F, v, I, 2)
+        else:
+            local = np.zeros((len(chunk),) + self.delta_own.shape[1:])
+            for (rows, delta), c in zip(self.scope_rows, weights, strict=True):
+                local[:, rows] = np.einsum("fk,kvid->fvid", c, delta)
         linear = chunk.world[:, self.own_bones, :2, :2]  # (F, v, I, 2, 2)
         x, y = local[..., 0], local[..., 1]
         moved = np.stack(
@@ -514,6 +558,31 @@ class CCM(Method):
             axis=-1,
         )
         return np.einsum("fvid,vi->fvd", moved, self.own_weights)
+
+
+def _cluster_groups(rig) -> list:
+    """The `posespace.Group` of each control cluster; clusters of a part
+    that share a vertex form one group (a vertex has one correction)."""
+    groups = []
+    for p, part in enumerate(rig.parts):
+        clusters = [c for c in rig.cluster_list if c.part == p]
+        merged = []  # lists of clusters whose vertex sets chain together
+        for cluster in clusters:
+            touching = [
+                m for m in merged if any(np.isin(cluster.vertices, c.vertices).any() for c in m)
+            ]
+            for m in touching:
+                merged.remove(m)
+            merged.append(sum(touching, []) + [cluster])
+        for m in sorted(merged, key=lambda m: min(c.index for c in m)):
+            m = sorted(m, key=lambda c: c.index)
+            names = " and ".join(repr(c.name) for c in m)
+            label = f"cluster {names} of part {part.name!r}"
+            if len(m) > 1:
+                label = f"clusters {names} of part {part.name!r} (they share vertices)"
+            vertices = np.unique(np.concatenate([c.vertices for c in m]))
+            groups.append(posespace.Group(label, m[0].path, vertices))
+    return groups
 
 
 def _write(out, block: _Block, points, moved) -> None:

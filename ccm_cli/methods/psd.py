@@ -1,6 +1,9 @@
 """Pose space deformation (Lewis, Cordner and Fong 2000), corrections in rest
-space (SPEC §3): ``v' = M(W) (v0 + sum_k c_k(W) delta_k(v))`` with
+space (docs/method.md "PSD"): ``v' = M(W) (v0 + sum_k c_k(W) delta_k(v))`` with
 ``delta_k(v) = M(X_k)^-1 s - v0`` for the vertices a shape at ``X_k`` names.
+The weights ``c`` are one interpolation for the rig (``pose_space=global``) or
+one per part, over the joints that drive the vertices its shapes name
+(`posespace.interpolations`).
 
 ``M(W) v0`` is LBS; the rest is added to each block of the LBS product while
 it is in cache (`lbs.Skinning`'s ``patch``), so PSD writes its result once.
@@ -24,11 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccm_cli import transforms
+from ccm_cli import posespace, transforms
 from ccm_cli.errors import InputError
 from ccm_cli.methods import Chunk, Method, register
 from ccm_cli.methods.lbs import Skinning
-from ccm_cli.posespace import sample_rbf
 
 #: Corrected vertices of one block farther apart than this many columns go
 #: to separate spans (the columns between two spans are not computed).
@@ -46,7 +48,9 @@ class _Span:
     Attributes
     ----------
     columns : slice, into the block's planes
-    poses : (k,) int, the sample poses (RBF columns after the rest pose) naming any of them
+    scope : int, the interpolation (`posespace.Scope`) that weighs its vertices
+    poses : (k,) int, the sample poses naming any of them, as columns of that
+        scope's weights (after the rest pose's)
     bones : (b,) int, the bones that weigh on a corrected vertex of the span
     folded : (b 2 k, s) float, ``G[(j, b, k), v] = w_vj delta_k(v)_b`` or None
     delta : (k, 2 s) float, ``delta[k, (b, v)]`` (0 where not named), unless folded
@@ -54,6 +58,7 @@ class _Span:
     """
 
     columns: slice
+    scope: int
     poses: np.ndarray
     bones: np.ndarray
     folded: np.ndarray | None = None
@@ -61,13 +66,18 @@ class _Span:
     weights: np.ndarray | None = None
 
     @classmethod
-    def build(cls, columns, poses, bones, delta, weights) -> _Span:
+    def build(cls, columns, scope, poses, bones, delta, weights) -> _Span:
         """From the span's deltas (k, 2, s) and weights (b, s)."""
         if len(poses) * len(bones) <= FOLDED_PAIRS:
             g = weights[:, None, None, :] * delta.transpose(1, 0, 2)[None]  # (j, b, k, s)
-            return cls(columns, poses, bones, folded=g.reshape(-1, g.shape[-1]))
+            return cls(columns, scope, poses, bones, folded=g.reshape(-1, g.shape[-1]))
         return cls(
-            columns, poses, bones, delta=delta.reshape(len(poses), -1), weights=weights.copy()
+            columns,
+            scope,
+            poses,
+            bones,
+            delta=delta.reshape(len(poses), -1),
+            weights=weights.copy(),
         )
 
     def add(self, planes, linear, c) -> None:
@@ -95,19 +105,30 @@ class _Span:
 @register
 class PSD(Method):
     name = "psd"
-    settings_keys = ("rbf_width", "rbf_regularization")
+    settings_keys = ("pose_space", "interpolation", "rbf_width", "rbf_regularization")
 
     def __init__(self, rig, settings):
         super().__init__(rig, settings)
         shapes = rig.psd_shapes
-        self.rbf, names = sample_rbf(rig, shapes, settings)
+        groups = _shape_groups(rig)
+        self.pose_weights = posespace.interpolations(rig, shapes, groups, settings)
+        names = self.pose_weights.names
         self.skinning = Skinning(rig.weights, rig.rest)
         # The corrected vertices, and per sample pose their rest-space deltas.
         self.vertices = np.unique(shapes.vertex)
         delta = np.zeros((len(names), len(self.vertices), 2))
         self.blocks = []
-        if self.rbf is None:
+        if not names:
             return
+        # Each corrected vertex's scope (its part's group), and each scope's
+        # column of every sample pose (-1 where it does not weigh that pose).
+        group_of = np.full(rig.n, -1)
+        for g, group in enumerate(groups):
+            group_of[group.vertices] = g
+        scope_of = self.pose_weights.group_scope[group_of[self.vertices]]
+        column = np.full((len(self.pose_weights.scopes), len(names)), -1)
+        for k, scope in enumerate(self.pose_weights.scopes):
+            column[k, scope.poses] = np.arange(len(scope.poses))
         col = np.searchsorted(self.vertices, shapes.vertex)
         row = np.array([names.index(p) for p in shapes.pose], dtype=np.int64)
         world = rig.skeleton.world(rig.named_poses(names))
@@ -132,12 +153,15 @@ class PSD(Method):
         named[row, col] = True
         for lo, hi, _, _ in self.skinning.blocks:
             a, b = np.searchsorted(self.vertices, [lo, hi])
-            cuts = np.nonzero(np.diff(self.vertices[a:b]) > SPAN_GAP)[0] + 1
+            # A span is one scope's (its vertices share their weights c).
+            gaps = np.diff(self.vertices[a:b]) > SPAN_GAP
+            cuts = np.nonzero(gaps | (np.diff(scope_of[a:b]) != 0))[0] + 1
             spans = []
             for group in np.split(np.arange(a, b), cuts) if b > a else []:
                 members = self.vertices[group]
                 first, size = members[0], members[-1] - members[0] + 1
                 at = members - first  # the group's columns within the span
+                scope = int(scope_of[group[0]])
                 poses = np.nonzero(named[:, group].any(axis=1))[0]
                 span_delta = np.zeros((len(poses), 2, size))
                 span_delta[:, :, at] = delta[poses][:, group].transpose(0, 2, 1)
@@ -146,21 +170,40 @@ class PSD(Method):
                 span_weights = np.zeros((len(bones), size))
                 span_weights[:, at] = w[:, bones].T
                 columns = slice(int(first - lo), int(first - lo + size))
-                spans.append(_Span.build(columns, poses, bones, span_delta, span_weights))
+                spans.append(
+                    _Span.build(
+                        columns, scope, column[scope, poses], bones, span_delta, span_weights
+                    )
+                )
             self.blocks.append(spans)
 
     def check(self, chunk: Chunk) -> None:
-        if self.rbf is not None:
-            self.rbf.space.check_scales(chunk.poses, lambda i: f"frame {chunk.frames[i]}")
+        self.pose_weights.check_scales(chunk.poses, lambda i: f"frame {chunk.frames[i]}")
 
     def evaluate(self, chunk: Chunk) -> np.ndarray:
-        if self.rbf is None or not len(self.vertices):
+        if not self.pose_weights.names or not len(self.vertices):
             return self.skinning(chunk.skin)
-        c = self.rbf.weights(chunk.poses)[:, 1:]  # (F, K)
+        weights = self.pose_weights.weights(chunk.poses)  # per scope, (F, K_s)
         linear = np.ascontiguousarray(chunk.skin[:, :, :2, :2].transpose(0, 2, 3, 1))
 
         def patch(i, planes):
             for span in self.blocks[i]:
-                span.add(planes, linear, c)
+                span.add(planes, linear, weights[span.scope])
 
         return self.skinning(chunk.skin, patch=patch)
+
+
+def _shape_groups(rig) -> list:
+    """Per part with PSD shapes, the `posespace.Group` of the vertices they name."""
+    shapes = rig.psd_shapes
+    groups = []
+    for part in rig.parts:
+        inside = (shapes.vertex >= part.start) & (shapes.vertex < part.start + part.n)
+        if not inside.any():
+            continue
+        first = int(shapes.entry[np.nonzero(inside)[0][0]])
+        label = f"the PSD shapes of part {part.name!r}"
+        groups.append(
+            posespace.Group(label, f"psd_shapes[{first}]", np.unique(shapes.vertex[inside]))
+        )
+    return groups
