@@ -3,7 +3,9 @@
 
 Prints, per rig size, vertex-frames/s of every method (best of a few passes,
 start-up excluded), the ratio to a per-vertex Python loop and to numpy's copy
-bandwidth bound for writing float64 (x, y), the same on crowd rigs the engine
+bandwidth bound for writing float64 (x, y), PSD and CCM with each pose-space
+scope and interpolation (per_cluster against global, gaussian against
+linear) on the 20,000-vertex strip, the same on crowd rigs the engine
 was not tuned on (bench/rigs_unseen.py), how the cost grows with vertices,
 bones and frames, the command line's rates timed from outside (strip and crowd
 rigs, a fresh process per run, start-up subtracted), the peak RSS of a
@@ -45,6 +47,19 @@ from ccm_cli.model import RigData  # noqa: E402
 from ccm_cli.parallel import default_jobs, start_method  # noqa: E402
 
 METHODS = ("lbs", "psd", "ccm", "dqs")
+#: The crowd rigs' random cluster samples sit at poses that bend joints some
+#: of their clusters do not hang from: per_cluster refuses those (a pose at
+#: the rest point of the cluster's own pose space), so CCM runs global there.
+CROWD_METHODS = ("lbs", "psd", "ccm:pose_space=global", "dqs")
+#: Pose-space options against each other (the strip's PSD group spans every
+#: joint, so PSD has no linear row).
+POSE_SPACE_SPECS = (
+    "ccm",
+    "ccm:pose_space=global",
+    "ccm:interpolation=linear",
+    "psd",
+    "psd:pose_space=global",
+)
 
 
 def build(n, bones, frames):
@@ -72,6 +87,27 @@ def engine_rate(rig, animator, spec, repeats):
             pass
         times.append(time.perf_counter() - t)
     return rig.n * animator.count / min(times[1:])
+
+
+def pass_seconds(evaluator):
+    """Seconds of one full pass of ``evaluator``."""
+    t = time.perf_counter()
+    for _chunk in evaluator.run():
+        pass
+    return time.perf_counter() - t
+
+
+def pose_space_rates(rig, animator, specs, repeats):
+    """Vertex-frames/s of each of ``specs``, the best of ``repeats`` passes,
+    the specs' passes interleaved (a slow spell of the shared machine falls on
+    all alike, so their ratios keep their sign), after one untimed pass each."""
+    evaluators = []
+    for spec in specs:
+        method = pipeline.parse_spec(spec).build(rig)
+        evaluators.append(pipeline.Evaluator(rig, animator, [method]))
+        pass_seconds(evaluators[-1])
+    best = best_interleaved([partial(pass_seconds, e) for e in evaluators], repeats)
+    return [rig.n * animator.count / t for t in best]
 
 
 def python_loop_rate(rig, animator, frames=3):
@@ -242,19 +278,19 @@ def outside_cells(vf, long, short):
     return [f"{short:.2f}", f"{long - short:.3f}", f"{per_second(vf, long - short) / 1e6:,.1f}"]
 
 
-def outside_rates(folder, files, n, frames, repeats, deform=True):
+def outside_rates(folder, files, n, frames, repeats, deform=True, methods=METHODS):
     """Vertex-frames/s of the command line on ``files`` (rig, ``frames``-frame
     animation, one-frame animation; ``n`` vertices), timed from outside: the
     long run minus the same run over one frame (start-up: Python, imports,
     loading and checking the rig, building the method), each the best of
-    ``repeats``, the two alternated. Two runs per method: ``ccm validate
+    ``repeats``, the two alternated. Two runs per method of ``methods``: ``ccm validate
     --methods`` (every frame evaluated and checked, nothing written) and, with
     ``deform``, ``ccm deform --format npy`` (also written and hashed)."""
     rig, anim, one = files
     out = folder / "outside"
     vf = n * (frames - 1)
     rows = []
-    for spec in METHODS:
+    for spec in methods:
         long, short = cli_seconds(
             [["validate", rig, a, "--methods", spec] for a in (anim, one)], repeats
         )
@@ -385,6 +421,27 @@ def main(argv=None):
     )
     table(rows, ["vertices", "bones", "frames", "method", "M vf/s", "vs loop", "vs copy", "ns/vf"])
 
+    # Pose-space scope and interpolation: per_cluster (8 clusters, 8 pose
+    # spaces of one rotation each) against one global space.
+    n, bones, f = (5_000, 16, 200) if quick else (20_000, 32, 1000)
+    rig, animator = build(n, bones, f)
+    measured = pose_space_rates(rig, animator, POSE_SPACE_SPECS, repeats)
+    by_spec = dict(zip(POSE_SPACE_SPECS, measured, strict=True))
+    rows = []
+    for spec, rate in by_spec.items():
+        method = spec.split(":")[0]
+        scopes = len(pipeline.parse_spec(spec).build(rig).pose_weights.scopes)
+        glob = by_spec[f"{method}:pose_space=global"]
+        rows.append(
+            [spec, scopes, f"{rate / 1e6:,.1f}", f"{1e9 / rate:.1f}", f"{glob / rate:.2f}x"]
+        )
+    print(
+        f"pose-space options, strip rig, {n:,} vertices, {bones} bones, {f} frames: "
+        f"M vertex-frames/s, best of {repeats} interleaved passes after an untimed one; "
+        "time against the method's pose_space=global"
+    )
+    table(rows, ["spec", "pose spaces", "M vf/s", "ns/vf", "time / global"])
+
     # Rigs the engine was not tuned on: crowds of parts on a branching bone
     # tree, weights reaching bones of other branches (bench/rigs_unseen.py).
     rows = []
@@ -393,14 +450,14 @@ def main(argv=None):
         rig, animator = build_crowd(n, bones, f, seed)
         parts = len(rig.parts)
         row = [seed, parts, f"{rig.n:,}", bones, f]
-        for spec in METHODS:
+        for spec in CROWD_METHODS:
             row.append(f"{engine_rate(rig, animator, spec, repeats) / 1e6:,.1f}")
         rows.append(row)
     print(
         "engine in-process, crowd rigs (bench/rigs_unseen.py): M vertex-frames/s, "
         f"best of {repeats} full passes after an untimed one"
     )
-    table(rows, ["seed", "parts", "vertices", "bones", "frames", *METHODS])
+    table(rows, ["seed", "parts", "vertices", "bones", "frames", *CROWD_METHODS])
 
     # Growth: time per frame against frames, vertices and bones (one at a time).
     # Linear in frames and vertices: constant ns per vertex-frame; the GEMM of
@@ -451,7 +508,10 @@ def main(argv=None):
         rows = []
         for seed in (0, 1, 2):
             files = write_crowd_files(tmp, n, bones, f, seed)
-            for row in outside_rates(tmp, files, n, f, outside_repeats, deform=seed == 0):
+            crowd = outside_rates(
+                tmp, files, n, f, outside_repeats, deform=seed == 0, methods=CROWD_METHODS
+            )
+            for row in crowd:
                 rows.append([f"crowd {seed}", *row])
         print(f"from outside, crowd rigs (bench/rigs_unseen.py, seed 0 to 2): {how}")
         table(rows, ["rig", *OUTSIDE_HEADER])

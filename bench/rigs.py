@@ -5,9 +5,10 @@ The strip's outline runs along the top edge and back along the bottom. Vertices
 in the middle of a bone are rigid (one bone); around each joint they blend up
 to four bones (the joint's two bones and their neighbours), so they are free
 spline vertices for CCM. Every fourth joint carries a control cluster (the top
-and bottom vertex nearest the joint) sampled at three poses, and PSD shapes
-sculpt the blended vertices around those joints at the same poses, so both
-corrective methods do real work. The animation bends every bone with
+and bottom vertex nearest the joint) sampled at the poses that bend that joint
+(two for every cluster, a third for the first two), and PSD shapes sculpt the
+blended vertices around those joints at the same poses, so both corrective
+methods do real work, in both pose-space scopes. The animation bends every bone with
 smoothly varying, reproducible rotations and moves the root (rigid motions
 only, so DQS accepts it).
 """
@@ -63,11 +64,15 @@ def strip_rig(n_vertices: int, n_bones: int, *, seed: int = 0, cluster_every: in
         clusters.append({"name": f"joint{j}", "vertices": [t, n - 1 - t]})
         sampled += [t, n - 1 - t]
     pose_names = ["bend", "twist", "curl"]
+    # A joint's poses are distinct angles of it: each cluster's own pose space
+    # (pose_space=per_cluster, its joint's rotation) has distinct samples.
     poses = {
         "bend": {f"b{j}": {"rotation": 60.0} for j in joints},
         "twist": {f"b{j}": {"rotation": -45.0} for j in joints},
-        "curl": {f"b{j}": {"rotation": 30.0 * (1 + (j % 3))} for j in joints[:2]},
+        "curl": {f"b{j}": {"rotation": 30.0 * (2 + (j % 3))} for j in joints[:2]},
     }
+    # The clusters each pose bends (curl: the first two).
+    posed = {"bend": sampled, "twist": sampled, "curl": sampled[:4]}
     rest = np.array(outline)
 
     def jitter(idx, scale):
@@ -77,7 +82,7 @@ def strip_rig(n_vertices: int, n_bones: int, *, seed: int = 0, cluster_every: in
     near = [i for i in blended if any(abs(rest[i, 0] - j * length) < 0.3 * length for j in joints)]
     near = sorted(set(near) - set(sampled))
     cluster_samples = [
-        {"pose": p, "part": "strip", "positions": jitter(sampled, 3.0)} for p in pose_names
+        {"pose": p, "part": "strip", "positions": jitter(posed[p], 3.0)} for p in pose_names
     ]
     psd_shapes = [
         {"pose": p, "part": "strip", "positions": jitter(sampled + near, 2.0)} for p in pose_names
