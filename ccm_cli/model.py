@@ -63,7 +63,7 @@ class Cluster:
     index : int, its index among the part's clusters
     name : str
     vertices : (m,) int, flat indices of its vertices
-    tension : float or None, its own spline tension (SPEC §3.1)
+    tension : float or None, its own spline tension (docs/method.md §7.3)
     """
 
     part: int

@@ -1,5 +1,6 @@
-"""The rig and animation formats (SPEC §4, §6) as pydantic models, and the JSON
-Schema generated from them that ships in ``ccm_cli/schemas/``.
+"""The rig and animation formats (README, "Formats"; docs/method.md) as
+pydantic models, and the JSON Schema generated from them that ships in
+``ccm_cli/schemas/``.
 
 The models say what a valid file holds, field by field: types (strict: a JSON
 string is not a number, nor a boolean, nor NaN), ranges, defaults and unknown
@@ -149,7 +150,7 @@ class _Model(BaseModel):
 
 
 # ---------------------------------------------------------------------------
-# The rig (SPEC §4, §6).
+# The rig (README, "Formats"; meshes: docs/method.md §7.4).
 
 
 class Bone(_Model):

@@ -1,5 +1,5 @@
 """What a rig or an animation must satisfy beyond the shape of each field
-(SPEC §4, §6): unique names, names that resolve (parents, weight maps, poses,
+(README, "Formats"): unique names, names that resolve (parents, weight maps, poses,
 samples, tracks), a forest of bones, weights that sum to 1 (within
 `tol.WEIGHT_SUM`; the engine divides them by their sum, docs/method.md), indices
 in range, sample vertices in a cluster, no vertex sampled twice in a pose, one
@@ -221,7 +221,7 @@ def _pose_problems(rig: Rig) -> list[Problem]:
         for bone, offsets in channels.items():
             if bone not in bones:
                 found.append((("poses", pose, bone), _unknown("bone", bone, bones)))
-            # Pose space measures scale by its log (SPEC §3).
+            # Pose space measures scale by its log (docs/method.md §5.1).
             if pose in used and offsets.scale is not None and min(offsets.scale) <= 0:
                 found.append(
                     (

@@ -1,4 +1,4 @@
-"""Dual quaternion skinning in 2D: dual complex numbers (SPEC §3; Kavan,
+"""Dual quaternion skinning in 2D: dual complex numbers (docs/method.md §8; Kavan,
 Collins, Zara and O'Sullivan 2008; Matsuda, Kaji and Ochiai 2016).
 
 A planar rigid motion ``x -> R(theta) x + t`` is the unit dual quaternion with

@@ -1,4 +1,4 @@
-"""Linear blend skinning: ``v' = sum_j w_j W_j B_j^-1 v0`` (SPEC §3).
+"""Linear blend skinning: ``v' = sum_j w_j W_j B_j^-1 v0`` (docs/method.md §4).
 
 Each chunk is a few matrix products (BLAS GEMM): with ``G[(j, c), v] =
 w_vj v0_vc`` (homogeneous ``v0``, built once per rig) and the chunk's skinning

@@ -1,5 +1,6 @@
-"""Method specs on the command line (SPEC §5): ``ccm:tension=0.5:detail=false``
-parsed into a method, the settings it overrides and the folder it writes.
+"""Method specs on the command line (README, "Method specs"):
+``ccm:tension=0.5:detail=false`` parsed into a method, the settings it
+overrides and the folder it writes.
 
 A setting's type, choices, range and default live in one place, the rig
 format's `formats.Settings` model. An override is read from its text
@@ -47,7 +48,7 @@ class MethodSpec:
 
 
 def parse_spec(text: str) -> MethodSpec:
-    """Parse one method spec (SPEC §5); `UsageError` when it makes no sense."""
+    """Parse one method spec (README, "Method specs"); `UsageError` when it makes no sense."""
     name, *items = text.strip().split(":")
     if name not in REGISTRY:
         raise UsageError(
