@@ -5,14 +5,15 @@ Makes every number and image of ``docs/paper.md``::
     .venv/bin/python docs/paper.py
 
 It writes the experiment inputs into ``docs/paper/`` (animations and a PSD
-rig variant, used by the ``ccm compare`` commands quoted in the doc, and the
-linear-weight cylinders of section 5c), runs those commands for the
-side-by-side images, draws two figures of its own
-(``fig1_model.png``, ``fig3_curves.png``) into ``docs/images/paper/`` and prints
-the measured tables as Markdown. Positions come from
-`ccm_cli.pipeline.evaluate_positions`; the reference shape is ``ideal_bend`` of
-``samples/make_cylinder.py`` (fillet radius 20 unless a rig variant says
-otherwise). Deterministic: the same code gives the same tables and the same
+rig variant, used by the ``ccm compare`` commands quoted in the doc, the
+linear-weight cylinders of sections 4c and 5c, and the two-limb rig of section
+7), runs those commands for the side-by-side images, draws figures of its own
+(``fig1_model.png``, ``fig3_curves.png``, ``fig3_elbow.png``,
+``fig7_interpolation.png``, ``fig7_cluster_tension.png``) into
+``docs/images/paper/`` and prints the measured tables as Markdown. Positions
+come from `ccm_cli.pipeline.evaluate_positions`; the reference shape is
+``ideal_bend`` of ``samples/make_cylinder.py`` (fillet radius 20 unless a rig
+variant says otherwise). Deterministic: the same code gives the same tables and the same
 image bytes.
 
 Measures (per frame, ``angle`` = rotation of ``lower`` in degrees):
@@ -52,6 +53,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from ccm_cli import formats, pipeline  # noqa: E402
+from ccm_cli.model import RigData  # noqa: E402
+from ccm_cli.skeleton import Poses  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "samples" / "cylinder" / "rig.json"
@@ -163,6 +166,51 @@ def psd_variant(rig: dict, poses: dict[str, float], per_edge: int | None) -> dic
     return out
 
 
+def shapes_at(rig: dict, poses: dict[str, float], per_edge: int | None, radius: float) -> dict:
+    """Any cylinder rig with PSD shapes at ``poses`` (name -> angle), each
+    naming the ``per_edge`` mixed-weight vertices nearest the joint on each
+    edge (None: every mixed-weight vertex) at the ideal bend of fillet
+    ``radius``."""
+    out = copy.deepcopy(rig)
+    bind = bind_points(rig)
+    band = np.nonzero(band_mask(rig))[0]
+    if per_edge is None:
+        vertices = band.tolist()
+    else:
+        vertices = []
+        for side in (bind[band, 1] > 0, bind[band, 1] < 0):
+            edge = band[side]
+            near = sorted(edge.tolist(), key=lambda i: (abs(bind[i, 0] - MC.JOINT_X), i))
+            vertices += near[:per_edge]
+        vertices = sorted(vertices)
+    out["poses"] = {**rig["poses"], **{n: {"lower": {"rotation": a}} for n, a in poses.items()}}
+    out["psd_shapes"] = []
+    for name, angle in poses.items():
+        points = MC.ideal_bend(bind[vertices], angle, radius=radius)
+        positions = {
+            str(i): [MC._num(x), MC._num(y)] for i, (x, y) in zip(vertices, points, strict=True)
+        }
+        out["psd_shapes"].append({"pose": name, "part": "arm", "positions": positions})
+    return out
+
+
+def ccm_variant(rig: dict, poses: dict[str, float], radius: float = MC.FILLET_RADIUS) -> dict:
+    """The rig with its cluster sampled at ``poses`` (name -> angle), at the
+    ideal bend of fillet ``radius`` (the shipped sample's construction)."""
+    out = copy.deepcopy(rig)
+    bind = bind_points(rig)
+    vertices = list(cluster(rig))
+    out["poses"] = {**rig["poses"], **{n: {"lower": {"rotation": a}} for n, a in poses.items()}}
+    out["cluster_samples"] = []
+    for name, angle in poses.items():
+        points = MC.ideal_bend(bind[vertices], angle, radius=radius)
+        positions = {
+            str(i): [MC._num(x), MC._num(y)] for i, (x, y) in zip(vertices, points, strict=True)
+        }
+        out["cluster_samples"].append({"pose": name, "part": "arm", "positions": positions})
+    return out
+
+
 def linear_weights(outline, band: tuple[float, float]) -> list[dict]:
     """Weight maps of ``outline`` (n, 2): ``lower`` rises linearly from 0 to 1 over
     bind x in ``band``."""
@@ -226,6 +274,10 @@ def linear_cylinder(rig: dict, band: tuple[float, float], radius: float, xs=None
 
 def psd_positions_count(rig: dict) -> int:
     return sum(len(s["positions"]) for s in rig["psd_shapes"])
+
+
+def ccm_positions_count(rig: dict) -> int:
+    return sum(len(s["positions"]) for s in rig["cluster_samples"])
 
 
 # -- measures ----------------------------------------------------------------
@@ -304,8 +356,8 @@ def rigid_offset(rig: dict, angle: float) -> float:
     return float(np.hypot(*(ideal(rig, angle) - lbs)[rigid].T).max())
 
 
-def first_not_simple(rig: dict, spec: str) -> str:
-    angles = list(range(STEP, LAST + 1, STEP))
+def first_not_simple(rig: dict, spec: str, last: int = LAST) -> str:
+    angles = list(range(STEP, last + 1, STEP))
     m = sweep(rig, spec, angles)
     bad = [a for a in angles if not m[a]["simple"]]
     return f"{bad[0]}°" if bad else "never"
@@ -499,7 +551,7 @@ def section_model(rig: dict) -> None:
 
 
 def rbf_weight(angle: float, sample: float = 90.0) -> float:
-    """SPEC section 3 pose-space weight of a single sample pose at ``sample``
+    """The pose-space weight (docs/method.md 5.3) of a single sample pose at ``sample``
     degrees (rest and the sample; default width: their distance)."""
     sigma = np.radians(sample)
 
@@ -604,28 +656,71 @@ def section_claims(rig: dict, psd1_rig: dict, series: dict, psd1: dict) -> None:
         table(["angle", "method", "area/bind", "mean d", "max d", "elbow width"], rows),
     )
     variants = [
-        ("CCM (shipped)", rig, "ccm", 2),
-        ("PSD, cluster vertices at bend90", psd_variant(rig, {"bend90": 90.0}, 0), "psd", None),
-        ("PSD, 6 vertices at bend90", psd1_rig, "psd", None),
-        ("PSD (shipped), 6 vertices at bend45, bend90", rig, "psd", None),
-        ("PSD, all band vertices at bend90", psd_variant(rig, {"bend90": 90.0}, None), "psd", None),
+        ("CCM (shipped), cluster at bend90", rig, "ccm"),
+        ("CCM, cluster at bend90, bend135", ccm_variant(rig, LATE_POSES), "ccm"),
+        ("PSD, cluster vertices at bend90", psd_variant(rig, {"bend90": 90.0}, 0), "psd"),
+        ("PSD, 6 vertices at bend90", psd1_rig, "psd"),
+        ("PSD (shipped), 6 vertices at bend45, bend90", rig, "psd"),
+        ("PSD, 6 vertices at bend90, bend135", psd_variant(rig, LATE_POSES, 3), "psd"),
+        ("PSD, band at bend90", psd_variant(rig, {"bend90": 90.0}, None), "psd"),
         (
-            "PSD, all band vertices at bend45, bend90",
+            "PSD, band at bend45, bend90",
             psd_variant(rig, {"bend45": 45.0, "bend90": 90.0}, None),
             "psd",
-            None,
         ),
+        ("PSD, band at bend90, bend135", psd_variant(rig, LATE_POSES, None), "psd"),
     ]
     rows = []
-    for name, r, spec, count in variants:
-        m = sweep(r, spec, TABLE_ANGLES)
-        count = psd_positions_count(r) if count is None else count
+    for name, r, spec in variants:
+        m = sweep(r, spec, DATA_ANGLES)
+        count = ccm_positions_count(r) if spec == "ccm" else psd_positions_count(r)
         rows.append(
-            [name, count] + [f"{fmt(m[a]['mean_d'])} / {fmt(m[a]['max_d'])}" for a in TABLE_ANGLES]
+            [name, count] + [f"{fmt(m[a]['mean_d'])} / {fmt(m[a]['max_d'])}" for a in DATA_ANGLES]
         )
     show(
-        "4b. sampled positions vs distance to ideal, mean (band) / max",
-        table(["method", "positions", *[f"{a}°" for a in TABLE_ANGLES]], rows),
+        "4b. sampled positions vs distance to ideal, mean (band) / max "
+        "(band: all 38 mixed-weight vertices)",
+        table(["method", "positions", *[f"{a}°" for a in DATA_ANGLES]], rows),
+    )
+    section_area(rig)
+
+
+LATE_POSES = {"bend90": 90.0, "bend135": 135.0}
+"""The paper's second sample: at a larger angle than the first."""
+DATA_ANGLES = (30, 45, 60, 75, 90, 105, 120, 135)
+
+
+def area_rigs(rig: dict) -> list:
+    """(name, rig, fillet radius of its ideal) of section 4c: the shipped
+    (smoothstep) cylinder and two with linear weights."""
+    full = linear_cylinder(rig, (0.0, 200.0), LINEAR_RADIUS)
+    return [
+        ("shipped: smoothstep over [50, 150], r = 20", rig, MC.FILLET_RADIUS),
+        ("linear over [50, 150], r = 20", linear_weight_variant(rig), MC.FILLET_RADIUS),
+        ("linear over [0, 200], r = 15 (rig_linear_0_200.json)", full, LINEAR_RADIUS),
+    ]
+
+
+def section_area(rig: dict) -> None:
+    """Area at the sample pose (90°) on cylinders with smoothstep and linear
+    weights, PSD with 6 and with all band vertices."""
+    rows = []
+    for name, r, radius in area_rigs(rig):
+        r = ccm_variant(r, {"bend90": 90.0}, radius)
+        six = shapes_at(r, {"bend90": 90.0}, 3, radius)
+        band = shapes_at(r, {"bend90": 90.0}, None, radius)
+        p = {
+            "lbs": evaluate(r, pose_anim(90), "lbs", [0])[0],
+            "psd6": evaluate(six, pose_anim(90), "psd", [0])[0],
+            "psd": evaluate(band, pose_anim(90), "psd", [0])[0],
+            "ccm": evaluate(r, pose_anim(90), "ccm", [0])[0],
+            "ideal": ideal(r, 90, radius),
+        }
+        bind = area(bind_points(r))
+        rows.append([name] + [area(p[k]) / bind for k in ("lbs", "psd6", "psd", "ccm", "ideal")])
+    show(
+        "4c. outline area / bind area at 90° (PSD: 6 or all band vertices at bend90)",
+        table(["rig", "LBS", "PSD, 6", "PSD, band", "CCM", "ideal"], rows),
     )
 
 
@@ -719,6 +814,335 @@ def section_parameterization(rig: dict, linear: dict[tuple[float, float], dict])
         m = free_ratio(r, (90, 120), "", rad)
         text.append(f"{name}: {' / '.join(fmt(x['lbs'] / x['bind']) for x in m)}")
     print(f"\nlinear [0, 200], mean lbs / bind at 90° / 120°: {'; '.join(text)}")
+    both = (
+        ("shipped: smoothstep over [50, 150], r = 20", rig, radius),
+        ("linear over [0, 200], every 5, r = 20", others[0][1], radius),
+        ("linear over [0, 200], every 5, r = 15", full, LINEAR_RADIUS),
+    )
+    rows = []
+    for name, r, rad in both:
+        for extra in ("", ":detail=false"):
+            m = free_ratio(r, (90, 120), extra, rad)
+            rows.append(
+                [name, "false" if extra else "true"]
+                + [x["lbs"] / x["bind"] for x in m]
+                + [x["lbs_max"] / x["bind_max"] for x in m]
+            )
+    show(
+        "5d. free_parameter: lbs / bind distance ratio by the mean and by the max, both rigs",
+        table(["rig", "detail", "mean 90°", "mean 120°", "max 90°", "max 120°"], rows),
+    )
+
+
+# -- 7. the pose-space options ----------------------------------------------------
+
+LIMB_Y = 40.0
+"""Limb a hangs from the torso at y = +40 and bends up, limb b at y = -40 and bends down."""
+LIMBS = (("a", LIMB_Y, 90.0), ("b", -LIMB_Y, -90.0))
+
+
+def two_limb_rig(rig: dict) -> dict:
+    """Two shipped cylinders hung from one root bone (``torso``, with a rigid
+    torso part): limb a at y = +40 sampled at ``a90`` (``a_lower`` +90), limb
+    b at y = -40 at ``b90`` (``b_lower`` -90). Each limb has the shipped
+    cluster, sampled at its own pose, and PSD shapes naming all 38 band
+    vertices there, from the ideal bend."""
+    outline = bind_points(rig)
+    band = np.nonzero(band_mask(rig))[0].tolist()
+    top, bottom = cluster(rig)
+    out = {
+        "format": "ccm-rig",
+        "version": 1,
+        "name": "two-limbs",
+        "note": (
+            "Written by docs/paper.py: two samples/cylinder limbs on one root bone, each "
+            "sampled at its own bend (cluster and every band vertex, from ideal_bend)."
+        ),
+        "bones": [{"name": "torso", "parent": None, "x": 0, "y": 0, "length": 0}],
+        "parts": [
+            {
+                "name": "torso",
+                "outline": [[-40, -55], [-40, 55], [0, 55], [0, -55]],
+                "weights": [{"torso": 1}] * 4,
+            }
+        ],
+        "poses": {},
+        "cluster_samples": [],
+        "psd_shapes": [],
+    }
+    for limb, y, angle in LIMBS:
+        upper, lower = f"{limb}_upper", f"{limb}_lower"
+        out["bones"] += [
+            {"name": upper, "parent": "torso", "x": 0, "y": y, "length": 100},
+            {"name": lower, "parent": upper, "x": 100, "y": 0, "length": 100},
+        ]
+        names = {"upper": upper, "lower": lower}
+        out["parts"].append(
+            {
+                "name": f"arm_{limb}",
+                "outline": [[MC._num(px), MC._num(py + y)] for px, py in outline],
+                "weights": [
+                    {names[b]: v for b, v in w.items()} for w in rig["parts"][0]["weights"]
+                ],
+                "clusters": [{"name": f"elbow_{limb}", "vertices": [top, bottom]}],
+            }
+        )
+        pose = f"{limb}90"
+        out["poses"][pose] = {lower: {"rotation": angle}}
+        for field, vertices in (("cluster_samples", [top, bottom]), ("psd_shapes", band)):
+            points = MC.ideal_bend(outline[vertices], angle) + [0.0, y]
+            positions = {
+                str(i): [MC._num(px), MC._num(py)]
+                for i, (px, py) in zip(vertices, points, strict=True)
+            }
+            out[field].append({"pose": pose, "part": f"arm_{limb}", "positions": positions})
+    return out
+
+
+def limbs_anim(a: float, b: float) -> dict:
+    """One frame with ``a_lower`` at ``a`` and ``b_lower`` at ``b`` degrees."""
+    anim = pose_anim(a)
+    anim["tracks"] = {
+        "a_lower": {"rotation": [{"t": 0, "value": a}]},
+        "b_lower": {"rotation": [{"t": 0, "value": b}]},
+    }
+    return anim
+
+
+def sample_weight(rig: dict, spec: str, group: int, pose: str, poses) -> np.ndarray:
+    """The weight of sample ``pose`` for group ``group`` (a cluster of CCM, a
+    part's shapes of PSD) of ``spec``, at ``poses`` (`Poses`), (F,)."""
+    data = RigData.from_rig(formats.parse_rig(rig))
+    weights = pipeline.parse_spec(spec).build(data).pose_weights
+    scope = weights.scopes[weights.group_scope[group]]
+    k = weights.names.index(pose)
+    if k not in scope.poses:
+        return np.zeros(len(poses))
+    column = list(scope.poses).index(k)
+    return weights.weights(poses)[weights.group_scope[group]][:, column]
+
+
+def rotations(rig: dict, **angles) -> Poses:
+    """Poses of ``rig`` with bone rotations given as arrays of degrees."""
+    data = RigData.from_rig(formats.parse_rig(rig))
+    count = len(next(iter(angles.values())))
+    poses = Poses.rest(count, data.skeleton.n)
+    for bone, values in angles.items():
+        poses.rotation[:, data.bone_index[bone]] = values
+    return poses
+
+
+def limb_error(rig: dict, points: np.ndarray, angle: float) -> tuple[float, float]:
+    """Mean and max distance of limb a's band vertices to its ideal bend."""
+    start = len(rig["parts"][0]["outline"])
+    limb = np.array(rig["parts"][1]["outline"], dtype=float)
+    mixed = np.array([len(w) == 2 for w in rig["parts"][1]["weights"]])
+    ref = MC.ideal_bend(limb - [0.0, LIMB_Y], angle) + [0.0, LIMB_Y]
+    d = np.hypot(*(points[start : start + len(limb)] - ref)[mixed].T)
+    return float(d.mean()), float(d.max())
+
+
+SCOPES = ("ccm:pose_space=global", "ccm", "psd:pose_space=global", "psd")
+
+
+def section_scope(rig: dict, limbs: dict) -> None:
+    """7a-b: per_cluster against global on the two-limb rig and the figure."""
+    rows = []
+    for a, b in ((90, 0), (90, -45), (90, -90), (90, -135), (45, 0), (45, -90), (120, -90)):
+        row = [f"{a}°", f"{b}°"]
+        for spec in SCOPES:
+            group = 0  # limb a's cluster (CCM) or shapes (PSD)
+            c = sample_weight(limbs, spec, group, "a90", rotations(limbs, a_lower=[a], b_lower=[b]))
+            p = evaluate(limbs, limbs_anim(a, b), spec, [0])[0]
+            mean, worst = limb_error(limbs, p, a)
+            row.append(f"{fmt(float(c[0]))}: {fmt(mean)} / {fmt(worst)}")
+        rows.append(row)
+    show(
+        "7a. two limbs: limb a's weight of its sample a90, and its distance to the ideal "
+        "(band mean / max)",
+        table(["a", "b", *SCOPES], rows),
+    )
+    figure = json.loads((ROOT / "samples" / "figure" / "rig.json").read_text(encoding="utf-8"))
+    anim = json.loads((ROOT / "samples" / "figure" / "anim.json").read_text(encoding="utf-8"))
+    frames = [12, 30, 36, 42, 48, 60]
+    parts = [p["name"] for p in figure["parts"]]
+    start = sum(len(p["outline"]) for p in figure["parts"][: parts.index("r_arm")])
+    groups = [p["name"] for p in figure["parts"] if p.get("clusters")]
+    data = RigData.from_rig(formats.parse_rig(figure))
+    poses = pipeline.Animator(data, formats.parse_anim(anim, rig=formats.parse_rig(figure)))
+    poses = poses.poses(np.array(frames))
+    rows = []
+    for spec in ("ccm:pose_space=global", "ccm"):
+        c = sample_weight(figure, spec, groups.index("r_arm"), "r_elbow90", poses)
+        p = evaluate(figure, anim, spec, frames)
+        width = np.hypot(*(p[:, start + 7] - p[:, start + 29]).T)
+        rows.append([spec, "weight"] + [float(x) for x in c])
+        rows.append([spec, "width"] + [float(x) for x in width])
+    r_forearm = [float(x) for x in poses.rotation[:, data.bone_index["r_forearm"]]]
+    rows.append(["", "r_forearm"] + [f"{fmt(x)}°" for x in r_forearm])
+    show(
+        "7b. figure sample: the right elbow's weight of r_elbow90 and cluster width "
+        "(sample 9.5, LBS at 90° 6.7)",
+        table(["spec", "", *[f"frame {f}" for f in frames]], rows),
+    )
+
+
+INTERP_ANGLES = (30, 45, 60, 75, 90, 105, 120, 135, 150)
+
+
+def section_interpolation(rig: dict) -> dict:
+    """7c: Gaussian against linear with samples at 90 and 135 degrees."""
+    two_ccm = ccm_variant(rig, LATE_POSES)
+    two_psd = psd_variant(rig, LATE_POSES, None)
+    poses = rotations(rig, lower=np.array(INTERP_ANGLES, dtype=float))
+    rows = []
+    weights = {}
+    for interpolation in ("gaussian", "linear"):
+        spec = f"ccm:interpolation={interpolation}"
+        weights[interpolation] = [
+            sample_weight(two_ccm, spec, 0, pose, poses) for pose in ("bend90", "bend135")
+        ]
+    for i, a in enumerate(INTERP_ANGLES):
+        rows.append([f"{a}°"] + [weights[n][k][i] for n in ("gaussian", "linear") for k in (0, 1)])
+    show(
+        "7c. weights of the samples at 90° and 135° (CCM's cluster; PSD's are the same)",
+        table(["angle", "gaussian c90", "gaussian c135", "linear c90", "linear c135"], rows),
+    )
+    cases = (
+        ("CCM, bend90", rig, "ccm"),
+        ("CCM, bend90, bend135", two_ccm, "ccm"),
+        ("PSD, band at bend90, bend135", two_psd, "psd"),
+    )
+    rows, curves = [], {}
+    for name, r, method in cases:
+        for interpolation in ("gaussian", "linear"):
+            spec = f"{method}:interpolation={interpolation}"
+            m = sweep(r, spec, list(range(0, LAST + 1, STEP)))
+            curves[(name, interpolation)] = m
+            rows.append(
+                [name, interpolation]
+                + [f"{fmt(m[a]['mean_d'])} / {fmt(m[a]['max_d'])}" for a in INTERP_ANGLES]
+            )
+    show(
+        "7d. distance to the ideal (band mean / max), gaussian and linear",
+        table(["samples", "interpolation", *[f"{a}°" for a in INTERP_ANGLES]], rows),
+    )
+    fine = np.arange(0.0, 150.5, 1.0)
+    dense = rotations(rig, lower=fine)
+    fine_weights = {
+        n: [sample_weight(two_ccm, f"ccm:interpolation={n}", 0, p, dense) for p in LATE_POSES]
+        for n in ("gaussian", "linear")
+    }
+    return {"curves": curves, "weights": (fine, fine_weights)}
+
+
+def figure_interpolation(result: dict) -> None:
+    """Sample weights over the angle, and CCM's and PSD's distance to the ideal,
+    for the Gaussian and the linear interpolation (samples at 90° and 135°)."""
+    fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.1), layout="constrained")
+    fine, weights = result["weights"]
+    ax = axes[0]
+    for n, ls in (("gaussian", "--"), ("linear", "-")):
+        for (pose, angle), color in zip(LATE_POSES.items(), ("#2471a3", "#c0392b"), strict=True):
+            c = weights[n][list(LATE_POSES).index(pose)]
+            ax.plot(fine, c, color=color, ls=ls, lw=1.3, label=f"{n}: sample at {angle:.0f}°")
+    ax.axhline(0, color="#999999", lw=0.8)
+    ax.set_title("weight of each sample", fontsize=9)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    styles = {
+        ("CCM, bend90, bend135", "gaussian"): ("#2471a3", "--"),
+        ("CCM, bend90, bend135", "linear"): ("#2471a3", "-"),
+        ("PSD, band at bend90, bend135", "gaussian"): ("#e67e22", "--"),
+        ("PSD, band at bend90, bend135", "linear"): ("#e67e22", "-"),
+    }
+    for key, (color, ls) in styles.items():
+        m = result["curves"][key]
+        angles = [a for a in sorted(m) if a <= CURVE_LAST]
+        label = f"{key[0].split(',')[0]}, {key[1]}"
+        ax.plot(angles, [m[a]["mean_d"] for a in angles], color=color, ls=ls, lw=1.3, label=label)
+    ax.set_title("mean distance to the ideal (band)", fontsize=9)
+    ax.legend(fontsize=7)
+    for ax, last in zip(axes, (150, CURVE_LAST), strict=True):
+        for a in LATE_POSES.values():
+            ax.axvline(a, color="#bbbbbb", lw=0.8, zorder=0)
+        ax.set_xlim(0, last)
+        ax.set_xlabel("rotation of lower (°)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_xticks(range(0, last + 1, 15))
+    save(fig, "fig7_interpolation.png")
+
+
+CLUSTER_TENSIONS = (-1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
+FOLD_LAST = 175
+
+
+def with_cluster_tension(rig: dict, q: float) -> dict:
+    out = copy.deepcopy(rig)
+    out["parts"][0]["clusters"][0]["tension"] = q
+    return out
+
+
+def section_cluster_tension(rig: dict) -> None:
+    """7e: the cluster's own tension against the first fold of the shipped cylinder."""
+    rows = []
+    for q in CLUSTER_TENSIONS:
+        r = with_cluster_tension(rig, q)
+        m = sweep(r, "ccm", (30, 90, 120, 135))
+        rows.append(
+            [
+                fmt(q) + (" (the method's)" if q == -0.5 else ""),
+                first_not_simple(r, "ccm", FOLD_LAST),
+            ]
+            + [f"{fmt(m[a]['mean_d'])} / {fmt(m[a]['max_d'])}" for a in (30, 90, 120, 135)]
+        )
+    for spec in ("ccm:tension=0", "ccm:tension=0.5"):
+        m = sweep(rig, spec, (30, 90, 120, 135))
+        rows.append(
+            [f"{spec} (every fixed vertex)", first_not_simple(rig, spec, FOLD_LAST)]
+            + [f"{fmt(m[a]['mean_d'])} / {fmt(m[a]['max_d'])}" for a in (30, 90, 120, 135)]
+        )
+    show(
+        "7e. cluster tension (the method's q = −0.5 elsewhere): first non-simple angle "
+        f"(5° steps to {FOLD_LAST}°) and distance to the ideal, band mean / max",
+        table(["cluster q", "first fold", "30°", "90°", "120°", "135°"], rows),
+    )
+
+
+def figure_cluster_tension(rig: dict) -> None:
+    """The elbow at 140° and 155° with the cluster's tension -0.5 (the
+    method's) and 0: whole (left) and around the inner cluster vertex (right),
+    where the outline folds."""
+    angles = (140, 155)
+    fig, axes = plt.subplots(2, 2, figsize=(9.6, 6.4), layout="constrained")
+    for row, a in zip(axes, angles, strict=True):
+        outlines = {}
+        for q in (-0.5, 0.0):
+            outlines[q] = evaluate(with_cluster_tension(rig, q), pose_anim(a), "ccm", [0])[0]
+        inner = outlines[-0.5][CLUSTER[0]]
+        for ax, zoom in zip(row, (False, True), strict=True):
+            for q, color in ((-0.5, "#2471a3"), (0.0, "#c0392b")):
+                p = outlines[q]
+                simple = shapely.is_simple(shapely.linearrings(p))
+                label = f"cluster q = {fmt(q)}" + ("" if simple else " (not simple)")
+                ax.plot(
+                    *np.vstack([p, p[:1]]).T, color=color, lw=1.2, marker=".", ms=3, label=label
+                )
+                ax.scatter(*p[list(CLUSTER)].T, marker="s", s=24, color=color, zorder=4)
+            c, s_ = np.cos(np.radians(a)), np.sin(np.radians(a))
+            ax.plot([0, 100, 100 + 100 * c], [0, 0, 100 * s_], color="#7b5e3b", lw=1, alpha=0.6)
+            if zoom:
+                ax.set_xlim(inner[0] - 9, inner[0] + 6)
+                ax.set_ylim(inner[1] - 5, inner[1] + 5)
+                ax.set_title(f"{a}°, around the inner cluster vertex", fontsize=9)
+            else:
+                ax.set_xlim(40, 120)
+                ax.set_ylim(-20, 45)
+                ax.set_title(f"{a}°", fontsize=9)
+                ax.legend(fontsize=7, loc="upper left")
+            ax.set_aspect("equal")
+            ax.tick_params(labelsize=7)
+    save(fig, "fig7_cluster_tension.png")
 
 
 def crosscheck(rig: dict, series: dict, tmp: Path) -> None:
@@ -776,7 +1200,27 @@ def main() -> int:
         crosscheck(rig, result["series"], tmp)
         section_claims(rig, psd1_rig, result["series"], result["psd1"])
         section_parameterization(rig, linear)
+        limbs = two_limb_rig(rig)
+        write_json(INPUTS / "rig_two_limbs.json", limbs)
+        write_json(INPUTS / "two_limbs_090_090.anim.json", limbs_anim(90, -90))
+        compare_limbs(tmp)
+        section_scope(rig, limbs)
+        figure_interpolation(section_interpolation(rig))
+        section_cluster_tension(rig)
+        figure_cluster_tension(rig)
     return 0
+
+
+def compare_limbs(tmp: Path) -> None:
+    """Fig. 7a: the two-limb rig with both limbs bent, both scopes."""
+    rig, anim = INPUTS / "rig_two_limbs.json", INPUTS / "two_limbs_090_090.anim.json"
+    methods = ",".join(SCOPES)
+    out = compare(rig, anim, methods, tmp / "limbs", "--size", str(SIZE), "--format", "png")
+    shutil.copyfile(out / "compare" / "frame_00000.png", IMAGES / "fig7_two_limbs.png")
+    print(
+        f"image fig7_two_limbs.png: ccm compare {_rel(rig)} {_rel(anim)} --methods {methods} "
+        f"-o OUT --size {SIZE} --format png"
+    )
 
 
 if __name__ == "__main__":

@@ -79,3 +79,28 @@ def test_linear_cylinder_hits_its_own_sample(paper, rig):
 def test_table_format(paper):
     text = paper.table(["a", "b"], [[0.95612, True], [1e-14, "x"]])
     assert text.splitlines() == ["| a | b |", "|---|---|", "| 0.9561 | yes |", "| 0 | x |"]
+
+
+def test_sample_variants_count_their_positions(paper, rig):
+    late = paper.LATE_POSES
+    assert paper.ccm_positions_count(paper.ccm_variant(rig, late)) == 4
+    assert paper.psd_positions_count(paper.psd_variant(rig, late, None)) == 76
+    # shapes_at builds the shipped rig's own shapes from its outline.
+    six = paper.shapes_at(rig, {"bend90": 90.0}, 3, 20.0)
+    shipped = next(s for s in rig["psd_shapes"] if s["pose"] == "bend90")
+    assert six["psd_shapes"][0]["positions"] == shipped["positions"]
+    # The variant's cluster is reproduced at its second sample.
+    two = paper.ccm_variant(rig, late)
+    m = paper.sweep(two, "ccm", [135])[135]
+    assert m["width"] == pytest.approx(20, abs=1e-5)
+
+
+def test_two_limb_rig_separates_the_limbs(paper, rig):
+    limbs = paper.two_limb_rig(rig)
+    both = paper.rotations(limbs, a_lower=[90.0, 90.0], b_lower=[0.0, -90.0])
+    for spec, drop in (("ccm", False), ("ccm:pose_space=global", True)):
+        c = paper.sample_weight(limbs, spec, 0, "a90", both)
+        assert c[0] == pytest.approx(1, abs=1e-12)
+        assert (c[1] < 0.5) == drop, spec
+    alone = paper.evaluate(limbs, paper.limbs_anim(90, 0), "psd", [0])[0]
+    assert paper.limb_error(limbs, alone, 90)[1] < 1e-5
