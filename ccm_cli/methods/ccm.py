@@ -563,25 +563,36 @@ class CCM(Method):
 def _cluster_groups(rig) -> list:
     """The `posespace.Group` of each control cluster; clusters of a part
     that share a vertex form one group (a vertex has one correction)."""
+    by_part = {}
+    for cluster in rig.cluster_list:
+        by_part.setdefault(cluster.part, []).append(cluster)
     groups = []
-    for p, part in enumerate(rig.parts):
-        clusters = [c for c in rig.cluster_list if c.part == p]
-        merged = []  # lists of clusters whose vertex sets chain together
-        for cluster in clusters:
-            touching = [
-                m for m in merged if any(np.isin(cluster.vertices, c.vertices).any() for c in m)
-            ]
-            for m in touching:
-                merged.remove(m)
-            merged.append(sum(touching, []) + [cluster])
-        for m in sorted(merged, key=lambda m: min(c.index for c in m)):
-            m = sorted(m, key=lambda c: c.index)
-            names = " and ".join(repr(c.name) for c in m)
-            label = f"cluster {names} of part {part.name!r}"
-            if len(m) > 1:
-                label = f"clusters {names} of part {part.name!r} (they share vertices)"
-            vertices = np.unique(np.concatenate([c.vertices for c in m]))
-            groups.append(posespace.Group(label, m[0].path, vertices))
+    for p, clusters in sorted(by_part.items()):
+        # Union-find over the part's clusters, joined through shared vertices.
+        root = list(range(len(clusters)))
+
+        def find(i, root=root):
+            while root[i] != i:
+                root[i] = root[root[i]]
+                i = root[i]
+            return i
+
+        owner = {}
+        for i, cluster in enumerate(clusters):
+            for v in cluster.vertices.tolist():
+                a, b = find(owner.setdefault(v, i)), find(i)
+                root[max(a, b)] = min(a, b)
+        members = {}
+        for i in range(len(clusters)):
+            members.setdefault(find(i), []).append(clusters[i])
+        name = rig.parts[p].name
+        for joined in members.values():  # in order of their first cluster
+            names = " and ".join(repr(c.name) for c in joined)
+            label = f"cluster {names} of part {name!r}"
+            if len(joined) > 1:
+                label = f"clusters {names} of part {name!r} (they share vertices)"
+            vertices = np.unique(np.concatenate([c.vertices for c in joined]))
+            groups.append(posespace.Group(label, joined[0].path, vertices))
     return groups
 
 
