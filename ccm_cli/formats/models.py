@@ -1,5 +1,6 @@
-"""The rig and animation formats (SPEC §4, §6) as pydantic models, and the JSON
-Schema generated from them that ships in ``ccm_cli/schemas/``.
+"""The rig and animation formats (README, "Formats"; docs/method.md) as
+pydantic models, and the JSON Schema generated from them that ships in
+``ccm_cli/schemas/``.
 
 The models say what a valid file holds, field by field: types (strict: a JSON
 string is not a number, nor a boolean, nor NaN), ranges, defaults and unknown
@@ -149,7 +150,7 @@ class _Model(BaseModel):
 
 
 # ---------------------------------------------------------------------------
-# The rig (SPEC §4, §6).
+# The rig (README, "Formats"; meshes: docs/method.md §7.4).
 
 
 class Bone(_Model):
@@ -174,6 +175,13 @@ class Cluster(_Model):
         min_length=1,
         description="Indices into the part's outline, unique.",
         json_schema_extra={"uniqueItems": True},
+    )
+    tension: Annotated[Number | None, Noun("a tension")] = Field(
+        None,
+        ge=-1,
+        le=1,
+        description="Cardinal spline tension q at this cluster's vertices (CCM); null: the "
+        "method's `tension`. Clusters that share a vertex set the same tension.",
     )
 
 
@@ -253,6 +261,17 @@ class Settings(_Model):
         "bind",
         description="Arc length that places free vertices on the spline: the bind outline, "
         "or the current LBS outline (the paper's wording).",
+    )
+    pose_space: Literal["per_cluster", "global"] = Field(
+        "per_cluster",
+        description="Pose space of the sample interpolation (PSD, CCM): per_cluster, each "
+        "control cluster and each part's PSD shapes over the joints that drive its vertices; "
+        "global, one pose space of every sample pose for the whole rig.",
+    )
+    interpolation: Literal["gaussian", "linear"] = Field(
+        "gaussian",
+        description="Sample weights over pose space (PSD, CCM): a Gaussian RBF, or piecewise "
+        "linear over a pose space of one rotation, holding the outermost sample beyond it.",
     )
     detail: Flag = Field(
         True, description="Keep each free vertex's bind offset from the bind-pose spline."
