@@ -533,7 +533,9 @@ def test_a_singular_blend_is_an_error_naming_part_vertex_and_frame(tmp_path):
     out = tmp_path / "fold.glb"
     status, stdout, err = run(["export", rig, anim, "-o", out])
     assert status == 2
-    assert err.count("\n") == 1 and err.startswith("ccm: ")
+    # The rig has no cluster, so CCM warns first; the error is one line.
+    errors = [line for line in err.splitlines() if not line.startswith("ccm: warning:")]
+    assert len(errors) == 1 and errors[0].startswith("ccm: ")
     assert "frame 10: part 'arm' vertex 2: the blend matrix M(W)" in err
     assert "is singular" in err
     assert not out.exists() and list(tmp_path.glob(".ccm-tmp-*")) == []
