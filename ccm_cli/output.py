@@ -58,6 +58,23 @@ NPY_RELEASE_BYTES = 64 << 20
 NPY_PENDING = 2
 
 
+def npy_header(frames: int, n: int) -> bytes:
+    """The npy header of a ``vertices.npy`` of shape (frames, n, 2), float64:
+    its data follows at ``len(header)``, frame f at ``f * n * 16`` bytes on."""
+    header = io.BytesIO()
+    fields = {
+        "descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
+        "fortran_order": False,
+        "shape": (frames, n, 2),
+    }
+    try:
+        np.lib.format.write_array_header_1_0(header, fields)
+    except ValueError:  # a header too long for version 1.0
+        header = io.BytesIO()
+        np.lib.format.write_array_header_2_0(header, fields)
+    return header.getvalue()
+
+
 class NpyWriter:
     """``vertices.npy`` written through a memory-mapped temporary file and
     renamed into place when complete, with its sha256 computed on the way.
@@ -84,20 +101,9 @@ class NpyWriter:
         self._file = AtomicFile(self.path, readable=True)
         self.tmp = self._file.tmp
         try:
-            header = io.BytesIO()
             dtype = np.dtype(np.float64)
             shape = (frames, n, 2)
-            fields = {
-                "descr": np.lib.format.dtype_to_descr(dtype),
-                "fortran_order": False,
-                "shape": shape,
-            }
-            try:
-                np.lib.format.write_array_header_1_0(header, fields)
-            except ValueError:  # a header too long for version 1.0
-                header = io.BytesIO()
-                np.lib.format.write_array_header_2_0(header, fields)
-            head = header.getvalue()
+            head = npy_header(frames, n)
             fh = self._file.fh
             fh.write(head)
             fh.flush()

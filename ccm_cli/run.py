@@ -167,16 +167,33 @@ class Job:
         """
         start, stop = frames
         first, last = (0, self.count) if views else (start, stop)
+        lo, hi = self.bounds(
+            (first, last), views=views, npys=npys, frames=frames, progress=progress
+        )
+        return view_boxes(lo, hi) if views else None
+
+    def bounds(self, checked, *, views: bool = True, npys=(), frames=None, progress=SILENT):
+        """Check the frames ``A <= n < B`` of ``checked`` and return ``(lo,
+        hi)``, each (methods, 2): per method the bounds of everything drawn
+        over them (vertices and bone segments; left infinite without
+        ``views``). Bounds of consecutive ranges combine by min and max into
+        those of the whole (`view_boxes`), so ranges may be checked apart.
+        ``npys`` receive the frames of ``frames`` (default ``checked``)."""
+        first, last = checked
+        start, stop = checked if frames is None else frames
         m = len(self.specs)
         lo = np.full((m, 2), np.inf)
         hi = np.full((m, 2), -np.inf)
         with progress.stage("checking", last - first) as bar:
             for chunk, keep, positions in self.evaluator.run(first, last):
                 if views:
+                    whole = bool(keep.all())  # an aligned chunk may stick out of the range
+                    world = chunk.world if whole else chunk.world[keep]
                     # Bones are drawn too: their segments bound every method's box.
-                    segments = self.rig.skeleton.segments(chunk.world)
+                    segments = self.rig.skeleton.segments(world)
                     seg_lo, seg_hi = _axis_bounds(segments, np.min), _axis_bounds(segments, np.max)
                     for i, pos in enumerate(positions):
+                        pos = pos if whole else pos[keep]
                         lo[i] = np.minimum(lo[i], np.minimum(_axis_bounds(pos, np.min), seg_lo))
                         hi[i] = np.maximum(hi[i], np.maximum(_axis_bounds(pos, np.max), seg_hi))
                 if npys:
@@ -188,11 +205,14 @@ class Job:
                 bar.update(int(keep.sum()))
         for npy in npys:
             npy.drain()
-        if not views:
-            return None
-        from ccm_cli.render import view_box
+        return lo, hi
 
-        return [view_box(lo[i], hi[i]) for i in range(m)]
+
+def view_boxes(lo: np.ndarray, hi: np.ndarray) -> list:
+    """Each method's view box from the bounds `Job.bounds` gives, (methods, 2) each."""
+    from ccm_cli.render import view_box
+
+    return [view_box(lo[i], hi[i]) for i in range(len(lo))]
 
 
 def _axis_bounds(points: np.ndarray, reduce) -> np.ndarray:
@@ -240,6 +260,10 @@ class Run:
     extras : optional, see above
     warn : callable taking one warning line
     progress : `Progress`
+    claim : bool, default True. False for a task that writes part of a run
+        whose folder, lock and manifest another process holds (`ccm batch`'s
+        workers, `write_frames`): the inputs are not hashed, the folder's
+        manifests not read, and ``manifest`` is None.
     """
 
     def __init__(
@@ -251,6 +275,7 @@ class Run:
         extras=None,
         warn=print,
         progress: Progress = SILENT,
+        claim: bool = True,
     ):
         self.job = job
         self.options = options
@@ -266,6 +291,16 @@ class Run:
         self.framed = tuple(f for f in self.formats if frameformats.FORMATS[f].per_frame)
         names = [s.label for s in job.specs] + ([PANEL_FOLDER] if extras is not None else [])
         check_outputs_apart(self.out, names, [job.rig_path, job.anim_path])
+        self.jobs = self._jobs()
+        self.lock = files.FolderLock(self.out)
+        #: filled by `execute`: view boxes, npy writers, files written
+        self.views = None
+        self.npys: list[NpyWriter] = []
+        self.files: list[Path] = []
+        self._ranges = None  # what `write_frames` draws with
+        if not claim:
+            self.manifest, self.resuming, self.replaced = None, options.resume, []
+            return
         manifest_options = {"formats": list(self.formats), "size": options.size}
         if extras is not None:
             manifest_options.update(extras.manifest_options())
@@ -288,12 +323,6 @@ class Run:
                 + "; ".join(other.differences)
                 + "); use --overwrite to replace its files, or choose another -o"
             )
-        self.jobs = self._jobs()
-        self.lock = files.FolderLock(self.out)
-        #: filled by `execute`: view boxes, npy writers, files written
-        self.views = None
-        self.npys: list[NpyWriter] = []
-        self.files: list[Path] = []
 
     def execute(self) -> list[Path]:
         """Check every frame, then write; returns every file written or kept.
@@ -346,30 +375,14 @@ class Run:
         With ``resume``, frames whose files all exist already (writes are
         atomic, so a file that exists is whole) are not drawn again."""
         targets = self._targets(panels)
-        start, stop = self.frames
-        outputs = [
-            t.folder / frame_name(f, self.width, frameformats.FORMATS[ext].ext)
-            for t in targets
-            for f in range(start, stop)
-            for ext in t.formats
-        ]
+        outputs = self.frame_files()
         folders = [t.folder for t in targets]
         self.lock.acquire()
         if self.replaced:
             self.manifest.remove(self.replaced)
         try:
-            for folder in folders:
-                files.make_folder(folder)
-            if self.resuming:
-                # Temporary files of the interrupted run (killed before it could
-                # clean up); this run's own npy temporaries are kept.
-                own = {npy.tmp for npy in self.npys}
-                for folder in folders + [self.out]:
-                    for path in folder.glob(f"{files.TEMP_PREFIX}*"):
-                        if path not in own:
-                            path.unlink(missing_ok=True)
+            self.begin(folders)
             outputs += [npy.path for npy in self.npys]
-            self.manifest.begin()
             if targets or self.extras is not None:
                 self._draw(targets)
             for npy in self.npys:
@@ -382,6 +395,64 @@ class Run:
             parallel.remove_temporaries(folders, [os.getpid()])
             raise
         return outputs
+
+    def begin(self, folders) -> None:
+        """Make ``folders``; under ``--resume`` remove the temporary files an
+        interrupted run left in them and in OUT (this run's own npy
+        temporaries are kept); mark the manifest as started. The caller holds
+        the lock and has removed the files of the runs replaced."""
+        for folder in folders:
+            files.make_folder(folder)
+        if self.resuming:
+            # Temporary files of the interrupted run (killed before it could
+            # clean up); this run's own npy temporaries are kept.
+            own = {npy.tmp for npy in self.npys}
+            for folder in [*folders, self.out]:
+                for path in folder.glob(f"{files.TEMP_PREFIX}*"):
+                    if path not in own:
+                        path.unlink(missing_ok=True)
+        self.manifest.begin()
+
+    def places(self) -> list[tuple[Path, tuple]]:
+        """``(folder, formats)`` of the per-frame files of the run: each
+        method's folder (where it has per-frame formats), then the compare
+        frames."""
+        places = [(folder, self.framed) for folder in self.folders] if self.framed else []
+        if self.extras is not None:
+            places.append((self.out / PANEL_FOLDER, ("png",)))
+        return places
+
+    def frame_files(self, frames=None) -> list[Path]:
+        """Every per-frame file of the frames ``A <= n < B`` of ``frames``
+        (default: the run's)."""
+        start, stop = self.frames if frames is None else frames
+        return [
+            folder / frame_name(f, self.width, frameformats.FORMATS[ext].ext)
+            for folder, formats in self.places()
+            for f in range(start, stop)
+            for ext in formats
+        ]
+
+    def write_frames(self, frames, views, *, tap=None) -> None:
+        """Pass two for the frames ``A <= n < B`` of ``frames`` alone, in this
+        process, without the lock or the manifest: a task of a run split over
+        processes (`ccm batch`), whose client has checked every frame
+        (`Job.bounds`, giving ``views``), claimed the folder and writes the
+        manifest. Under ``options.resume`` frames whose files exist are kept.
+        The extras, and ``tap(chunk, keep, positions)`` if given, are fed
+        every chunk of the range. A run may write several ranges so: the
+        renderers (and the extras' ``start``) are made once for its views."""
+        from ccm_cli import parallel
+
+        if self._ranges is None or self.views != views:
+            self.views = views
+            panels = self.extras.start(self) if self.extras is not None else None
+            targets = self._targets(panels)
+            for target in targets:
+                files.make_folder(target.folder)
+            self._ranges = (targets, parallel.FrameWriter(targets, self.job.rig.parts, self.width))
+        targets, writer = self._ranges
+        self._evaluate_and_write(targets, writer.write, None, None, span=frames, tap=tap)
 
     def _targets(self, panels) -> list:
         """The `parallel.Target` s of the drawing pass: each method's folder
@@ -450,14 +521,15 @@ class Run:
             return cores
         return max(1, int(jobs))
 
-    def _evaluate_and_write(self, targets, write, advance, skipped) -> None:
-        """Evaluate the chunks of the frame range and hand each target's kept
-        frames to ``write(target, frames, positions, segments)`` (a method's
-        target its positions, the compare frames every method's), leaving out
-        frames already written under ``--resume``. ``advance(k)`` counts k
-        frames done or kept, ``skipped(k)`` k frames kept (either may be None)."""
+    def _evaluate_and_write(self, targets, write, advance, skipped, *, span=None, tap=None) -> None:
+        """Evaluate the chunks of the frame range (``span``, default the
+        run's) and hand each target's kept frames to ``write(target, frames,
+        positions, segments)`` (a method's target its positions, the compare
+        frames every method's), leaving out frames already written under
+        ``--resume``. ``advance(k)`` counts k frames done or kept, ``skipped(k)``
+        k frames kept (either may be None); ``tap``, see `write_frames`."""
         rig = self.job.rig
-        start, stop = self.frames
+        start, stop = self.frames if span is None else span
         together = [i for i, t in enumerate(targets) if t.together]
         methods = [i for i, t in enumerate(targets) if not t.together]
         for chunk, keep, positions in self.job.evaluator.run(start, stop):
@@ -479,6 +551,8 @@ class Run:
                     write(i, frames, np.stack([pos[draw] for pos in positions], axis=1), segments)
             if self.extras is not None:
                 self.extras.chunk(chunk, keep, positions)
+            if tap is not None:
+                tap(chunk, keep, positions)
             if advance is not None:
                 advance(b - a)
 
