@@ -31,6 +31,10 @@ from ccm_cli.errors import CcmError  # noqa: E402
 #: the engine; the help lines are here for the same reason (a test keeps them
 #: equal to the commands' own).
 COMMANDS = {
+    "batch": (
+        "ccm_cli.commands.batch",
+        "Run every job of JOBS.toml on this machine or a Dask cluster.",
+    ),
     "check": (
         "ccm_cli.commands.check",
         "Compare the output tree OUTPUT_DIR with the baseline tree BASELINE_DIR.",

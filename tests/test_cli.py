@@ -46,7 +46,7 @@ def read_csv(path):
 def test_every_command_has_help():
     ctx = click.Context(cli)
     assert cli.list_commands(ctx) == [
-        "check", "compare", "deform", "import", "schema", "validate"
+        "batch", "check", "compare", "deform", "import", "schema", "validate"
     ]  # fmt: skip
     for name in cli.list_commands(ctx):
         command = cli.get_command(ctx, name)
