@@ -311,7 +311,13 @@ class FolderLock:
 
     def release(self) -> None:
         if self.fd is not None:
-            os.close(self.fd)  # closing the descriptor releases the lock
+            import fcntl
+
+            # Unlocked before it is closed: a process forked meanwhile (a
+            # worker) holds a copy of the descriptor, which would keep the lock.
+            with contextlib.suppress(OSError):
+                fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
             self.fd = None
 
     def __enter__(self) -> FolderLock:

@@ -21,7 +21,7 @@ import pytest
 from click.testing import CliRunner
 from conftest import BEND_ANIM, ROOT, anim_for, strip_rig, write_json
 
-from ccm_cli.batch import jobsfile, tasks
+from ccm_cli.batch import jobsfile, schedulers, tasks
 from ccm_cli.cli import main
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX processes")
@@ -282,7 +282,7 @@ def test_a_killed_local_worker_loses_nothing(tmp_path):
     kill_when_frames_appear(process, out, workers)
     _, err = process.communicate(timeout=PATIENCE)
     assert process.returncode == 0, err
-    assert "restarted 1 times" in err
+    assert "workers died, the pool was started again 1 time;" in err
     check_against_deform(tmp_path, rig, anim, out)
 
 
@@ -487,8 +487,9 @@ def test_an_out_holding_a_run_is_refused(tmp_path):
     assert status == 2 and "holds a run (manifest.json)" in err
 
 
-def test_an_unreachable_scheduler_is_a_usage_error(tmp_path):
+def test_an_unreachable_scheduler_is_a_usage_error(tmp_path, monkeypatch):
     pytest.importorskip("distributed")
+    monkeypatch.setattr(schedulers, "CONNECT_SECONDS", 2)
     jobs = small_library(tmp_path, CSV_JOBS)
     status, err = ccm("batch", jobs, "-o", tmp_path / "out", "--scheduler", "tcp://127.0.0.1:9")
     assert status == 2
@@ -530,3 +531,41 @@ def test_tasks_shorter_than_a_chunk_repay_its_evaluation():
 def test_a_long_animation_is_split():
     cut = tasks.split((0, 10_000), 0.01, 1e-4, 256, 1.0)
     assert len(cut) > 20  # one long animation does not serialize the batch
+
+
+def test_ctrl_c_stops_the_batch_and_resume_finishes_it(tmp_path):
+    root = tmp_path / "walker"
+    root.mkdir()
+    jobs, rig, anim = long_job(root)
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "ccm_cli.cli", "batch", str(jobs), "-o", str(out)]
+    process = subprocess.Popen(
+        [*command, "--workers", "2"], env=_env(), stderr=subprocess.PIPE, text=True
+    )
+    kill_when_frames_appear(process, out, lambda: [process.pid])  # SIGKILL: a killed client
+    process.communicate(timeout=PATIENCE)
+    manifest = json.loads((out / "walker" / "walker" / "manifest.json").read_text())
+    assert manifest["complete"] is False
+
+    process = subprocess.Popen(
+        [*command, "--workers", "2", "--resume"], env=_env(), stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + PATIENCE
+    written = len(list(out.glob("*/*/ccm/frame_*.png")))
+    while process.poll() is None and time.monotonic() < deadline:
+        if len(list(out.glob("*/*/ccm/frame_*.png"))) >= written + 3:
+            process.send_signal(signal.SIGINT)
+            break
+        time.sleep(0.02)
+    _, err = process.communicate(timeout=PATIENCE)
+    if process.returncode == 130:
+        assert err.strip().splitlines()[-1] == "ccm: interrupted", err
+        batch = json.loads((out / "batch.json").read_text())
+        assert batch["jobs"][0]["status"] == "interrupted"
+    else:  # the batch finished before the signal landed
+        assert process.returncode == 0, err
+    assert not [p for p in out.rglob("*") if p.name.startswith(".ccm-tmp-")]
+
+    done = ccm_process("batch", jobs, "-o", out, "--workers", "2", "--resume")
+    assert done.returncode == 0, done.stderr
+    check_against_deform(tmp_path, rig, anim, out)

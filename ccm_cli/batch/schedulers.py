@@ -21,7 +21,10 @@ from __future__ import annotations
 
 import concurrent.futures
 import multiprocessing
+import os
 import signal
+import threading
+import time
 import uuid
 from concurrent.futures.process import BrokenProcessPool
 
@@ -39,9 +42,23 @@ DIED = "died"
 FAILED = "failed"
 
 
-def _init_worker() -> None:
+#: Seconds between a local worker's checks that its client is still there.
+ORPHAN_SECONDS = 0.5
+
+
+def _init_worker(client: int) -> None:
     # Ctrl-C reaches the client alone, which ends the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A client killed outright (SIGKILL, the OOM killer) cannot end its pool,
+    # and a forked worker holds both ends of the pool's pipes, so it would
+    # wait for work forever: it ends itself once its parent is gone.
+    threading.Thread(target=_watch, args=(client,), name="ccm-client-watch", daemon=True).start()
+
+
+def _watch(client: int) -> None:
+    while os.getppid() == client:
+        time.sleep(ORPHAN_SECONDS)
+    os._exit(1)
 
 
 class LocalPool:
@@ -61,7 +78,7 @@ class LocalPool:
 
         context = multiprocessing.get_context(parallel.start_method())
         return concurrent.futures.ProcessPoolExecutor(
-            self.workers, mp_context=context, initializer=_init_worker
+            self.workers, mp_context=context, initializer=_init_worker, initargs=(os.getpid(),)
         )
 
     def describe(self) -> str:

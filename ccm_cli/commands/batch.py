@@ -88,7 +88,8 @@ def _summary(report, out) -> str:
         if report.count(status)
     ]
     rate = report.frames / report.seconds if report.seconds > 0 else 0.0
-    restarts = f"; the pool was restarted {report.restarts} times" if report.restarts else ""
+    n = report.restarts
+    restarts = f"; workers died, the pool was started again {n} time{'s' * (n != 1)}" if n else ""
     return (
         f"ccm batch: {len(report.jobs)} jobs ({', '.join(counts)}); {report.frames} frames in "
         f"{report.seconds:.1f} s ({rate:,.1f} frames/s) on {report.scheduler}{restarts}; "
