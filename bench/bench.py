@@ -7,10 +7,12 @@ bandwidth bound for writing float64 (x, y), the same on crowd rigs the engine
 was not tuned on (bench/rigs_unseen.py), how the cost grows with vertices,
 bones and frames, the command line's rates timed from outside (strip and crowd
 rigs, a fresh process per run, start-up subtracted), the peak RSS of a
-streamed npy run (in a child process), and PNG/SVG/CSV frames/s with 1 and N
-jobs, in-process and from outside.
+streamed npy run (in a child process), PNG/SVG/CSV frames/s with 1 and N
+jobs, in-process and from outside, and `ccm batch`'s throughput over a small
+library (local pool of 1 and N workers, a Dask LocalCluster) against the same
+jobs as separate `ccm deform` processes.
 
-    .venv/bin/python bench/bench.py [--quick]
+    .venv/bin/python bench/bench.py [--quick] [--batch]   (--batch: that section alone)
 """
 
 from __future__ import annotations
@@ -315,6 +317,119 @@ def outside_writers(folder, files, frames, jobs, repeats):
     return rows
 
 
+# -- ccm batch ---------------------------------------------------------------------
+
+#: A LocalCluster of ``workers`` processes on 127.0.0.1, in a child process
+#: (its threads stay out of this one); prints its address, ends on stdin's EOF.
+CLUSTER = """
+import json, sys
+from distributed import Client, LocalCluster
+if __name__ == "__main__":
+    cluster = LocalCluster(n_workers=int(sys.argv[1]), threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address="127.0.0.1:0", protocol="tcp")
+    Client(cluster).wait_for_workers(int(sys.argv[1]))
+    print(json.dumps({"address": cluster.scheduler_address}), flush=True)
+    sys.stdin.read()
+    cluster.close()
+"""
+
+
+def batch_library(folder, frames):
+    """3 strip rigs (500, 1,000 and 2,000 vertices, 16 bones) × 2 animations
+    (``frames`` and half as many), one method: 6 deform jobs of PNG and CSV
+    frames at 256 px. Returns the jobs file, each job's (rig, anim) and the
+    frames of the whole batch."""
+    rigs, anims = folder / "rigs", folder / "anims"
+    rigs.mkdir(parents=True)
+    anims.mkdir()
+    for n in (500, 1000, 2000):
+        (rigs / f"strip{n}.rig.json").write_text(json.dumps(strip_rig(n, 16)))
+    for name, count in (("long", frames), ("short", frames // 2)):
+        (anims / f"{name}.anim.json").write_text(json.dumps(strip_anim(16, count)))
+    jobs = folder / "jobs.toml"
+    jobs.write_text(
+        'rigs = "rigs/*.rig.json"\nanimations = "anims/*.anim.json"\n'
+        'methods = ["ccm"]\nformats = ["png", "csv"]\nsize = 256\n'
+    )
+    pairs = [(r, a) for r in sorted(rigs.iterdir()) for a in sorted(anims.iterdir())]
+    return jobs, pairs, 3 * (frames + frames // 2)
+
+
+def start_cluster(folder, workers):
+    """A LocalCluster child process and its address (None without distributed)."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return None, None
+    script = folder / "cluster.py"
+    script.write_text(CLUSTER)
+    process = subprocess.Popen(
+        [sys.executable, str(script), str(workers)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        cwd=folder,
+    )
+    return process, json.loads(process.stdout.readline())["address"]
+
+
+def batch_rates(folder, frames, jobs_n, repeats):
+    """Frames/s over the whole batch: ``ccm batch`` on the local pool with 1
+    and ``jobs_n`` workers and on a LocalCluster of ``jobs_n`` workers,
+    against the same jobs as separate ``ccm deform`` processes (one after
+    another, each with its default --jobs), all from outside, each the best
+    of ``repeats``, interleaved; start-up included (it is what a user waits)."""
+    jobs, pairs, total = batch_library(folder / "library", frames)
+    out = folder / "batch-out"
+
+    def separate():
+        seconds = 0.0
+        for rig, anim in pairs:
+            args = ["deform", rig, anim, "-o", out, "--method", "ccm", "--format", "png,csv"]
+            seconds += cli_time([*args, "--size", 256], out)
+        return seconds
+
+    runs = {
+        "separate `ccm deform` processes": separate,
+        "ccm batch, local, 1 worker": partial(
+            cli_time, ["batch", jobs, "-o", out, "--workers", 1], out
+        ),
+        f"ccm batch, local, {jobs_n} workers": partial(
+            cli_time, ["batch", jobs, "-o", out, "--workers", jobs_n], out
+        ),
+    }
+    cluster, address = start_cluster(folder, jobs_n)
+    if cluster is not None:
+        runs[f"ccm batch, LocalCluster of {jobs_n} workers"] = partial(
+            cli_time, ["batch", jobs, "-o", out, "--scheduler", address], out
+        )
+    try:
+        best = best_interleaved(list(runs.values()), repeats)
+    finally:
+        if cluster is not None:
+            cluster.stdin.close()
+            cluster.wait(60)
+    base = best[0]
+    rows = [
+        [label, f"{seconds:.1f}", f"{total / seconds:,.1f}", f"{base / seconds:.2f}x"]
+        for label, seconds in zip(runs, best, strict=True)
+    ]
+    return rows, total, len(pairs)
+
+
+def print_batch(tmp, quick, jobs_n):
+    frames = 60 if quick else 240
+    repeats = 1 if quick else 2
+    rows, total, count = batch_rates(tmp, frames, jobs_n, repeats)
+    print(
+        f"ccm batch, from outside: {count} deform jobs (3 strip rigs of 500 to 2,000 vertices "
+        f"× 2 animations, ccm, PNG 256 px + CSV), {total:,} frames, start-up included, "
+        f"best of {repeats}, interleaved"
+    )
+    table(rows, ["run", "seconds", "frames/s", "vs separate"])
+
+
 def table(rows, header):
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
     line = "  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True))
@@ -329,8 +444,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes, one pass each")
     ap.add_argument("--jobs", type=int, default=default_jobs(), help="N for the N-jobs column")
+    ap.add_argument("--batch", action="store_true", help="only the ccm batch section")
     args = ap.parse_args(argv)
     quick = args.quick
+    if args.batch:
+        with tempfile.TemporaryDirectory() as tmp:
+            print_batch(Path(tmp), quick, args.jobs)
+        return
     repeats = 1 if quick else 3
     frames = 200 if quick else 1000
     sizes = (
@@ -521,8 +641,9 @@ def main(argv=None):
             )
         print(
             "the machine's own ceiling for 2 jobs (two CPU-bound processes at once "
-            f"against one alone, best of 3): {two_process_ceiling():.2f}x"
+            f"against one alone, best of 3): {two_process_ceiling():.2f}x\n"
         )
+        print_batch(tmp, quick, args.jobs)
 
 
 if __name__ == "__main__":
