@@ -126,6 +126,10 @@ class Manifest:
         self.out = Path(out)
         self.path = self.out / name
         self.run = {"ccm": __version__, **run}
+        #: each method's view box, label -> [x0, y0, x1, y1], once the frames
+        #: have passed (None for a run that draws nothing): `ccm check` tells
+        #: a moved view box from changed frames by it
+        self.views: dict | None = None
 
     @classmethod
     def for_job(cls, out, job, *, command: str, frames, options: dict) -> Manifest:
@@ -199,6 +203,11 @@ class Manifest:
         """Mark the run as started (and incomplete)."""
         self._write({"format": FORMAT, "run": self.run, "complete": False, "files": {}})
 
+    def _with_views(self, data: dict) -> dict:
+        if self.views is not None:
+            data["views"] = self.views
+        return data
+
     def finish(self, written, known=None) -> None:
         """Record every file of the run, with its sha256 (from ``known``, a
         ``{path: sha256}`` of the files hashed as they were written, or read
@@ -210,6 +219,7 @@ class Manifest:
         self._write({"format": FORMAT, "run": self.run, "complete": True, "files": listed})
 
     def _write(self, data: dict) -> None:
+        data = self._with_views(data)
         files.make_folder(self.out)
         text = json.dumps(data, indent=1, sort_keys=True) + "\n"
         atomic_write(self.path, text.encode())

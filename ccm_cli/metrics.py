@@ -7,9 +7,12 @@ largest relative change of an outline edge's length, and, at frames whose pose
 is one of the rig's named poses, the largest distance from a vertex the artist
 placed for that pose (in ``cluster_samples`` or ``psd_shapes``) to where the
 method put it. Every method is measured against the same targets, so LBS and
-DQS are held to the artist's intent too. Areas, perimeters and edge lengths are
-computed for all frames of a chunk at once (the shoelace formula); simplicity
-by shapely's vectorized ``linearrings`` and ``is_simple``.
+DQS are held to the artist's intent too. The run's summary is fairer than
+that column: it charges each method only for the samples it is given (CCM its
+cluster samples, PSD its shapes; LBS and DQS, given none, all of them), so CCM
+is not blamed for missing PSD's extra sculpted vertices (`own_targets`).
+Areas, perimeters and edge lengths are computed for all frames of a chunk at
+once (the shoelace formula); simplicity by shapely's vectorized ``linearrings`` and ``is_simple``.
 """
 
 from __future__ import annotations
@@ -42,9 +45,17 @@ class FrameMetrics:
     simple: np.ndarray
     edge_distortion: np.ndarray
     sample_error: np.ndarray
+    #: the sample error against the method's own samples (`own_targets`), for
+    #: the summary; not a column of metrics.csv
+    own_sample_error: np.ndarray | None = None
 
     def __getitem__(self, index) -> FrameMetrics:
-        return FrameMetrics(*(getattr(self, name)[index] for name in NAMES))
+        own = None if self.own_sample_error is None else self.own_sample_error[index]
+        return FrameMetrics(*(getattr(self, name)[index] for name in NAMES), own)
+
+
+#: Which samples a method is given, by method name (`Metrics.own_targets`).
+OWN_SAMPLES = {"ccm": ("cluster",), "psd": ("psd",)}
 
 
 def input_positions(rig: RigData, method: str) -> int:
@@ -100,11 +111,13 @@ class Metrics:
         self.bind_lengths = np.where(self.edge_ok, bind_lengths, 1.0)
 
         # Sample targets of both kinds, grouped by pose (first use order).
-        poses, vertex, position = [], [], []
-        for samples in (rig.cluster_samples, rig.psd_shapes):
+        poses, vertex, position, kind = [], [], [], []
+        for name, samples in (("cluster", rig.cluster_samples), ("psd", rig.psd_shapes)):
             poses += samples.pose
             vertex.append(samples.vertex)
             position.append(samples.position)
+            kind += [name] * len(samples.vertex)
+        self.target_kind = np.array(kind, dtype=object)
         self.pose_names = list(dict.fromkeys(poses))
         self.target_pose = np.array([self.pose_names.index(p) for p in poses], dtype=np.int64)
         self.target_vertex = np.concatenate(vertex)
@@ -152,15 +165,36 @@ class Metrics:
             out[:, k] = rot.all(axis=1) & trans.all(axis=(1, 2)) & scale.all(axis=(1, 2))
         return out
 
+    def own_targets(self, method: str | None) -> np.ndarray:
+        """Which sample targets, (T,) bool, method ``method`` is measured
+        against in the summary: its own samples (`OWN_SAMPLES`); every target
+        for a method given none (LBS, DQS) or for None."""
+        kinds = OWN_SAMPLES.get(method)
+        if kinds is None:
+            return np.ones(len(self.target_vertex), dtype=bool)
+        return np.isin(self.target_kind, kinds) if len(self.target_kind) else np.zeros(0, bool)
+
+    def _sample_error(self, points, matches, targets) -> np.ndarray:
+        if not targets.any():
+            return np.full(len(points), np.nan)
+        active = matches[:, self.target_pose] & targets  # (F, T)
+        d = points[:, self.target_vertex] - self.target_position
+        dist = np.hypot(d[..., 0], d[..., 1])
+        error = np.max(np.where(active, dist, -np.inf), axis=1)
+        return np.where(active.any(axis=1), error, np.nan)
+
     # -- the metrics
 
-    def measure(self, points: np.ndarray, matches: np.ndarray) -> FrameMetrics:
+    def measure(
+        self, points: np.ndarray, matches: np.ndarray, method: str | None = None
+    ) -> FrameMetrics:
         """Metrics of F frames.
 
         Parameters
         ----------
         points : (F, n, 2) float, one method's positions
         matches : (F, P) bool, from `matches` for the same frames
+        method : the method's name, for ``own_sample_error`` (`own_targets`)
 
         Returns
         -------
@@ -175,28 +209,24 @@ class Metrics:
             distortion = np.max(np.where(self.edge_ok, change, 0.0), axis=1)
         else:
             distortion = np.full(len(points), np.nan)
-        if len(self.target_vertex):
-            active = matches[:, self.target_pose]  # (F, T)
-            d = points[:, self.target_vertex] - self.target_position
-            dist = np.hypot(d[..., 0], d[..., 1])
-            error = np.max(np.where(active, dist, -np.inf), axis=1)
-            error = np.where(active.any(axis=1), error, np.nan)
-        else:
-            error = np.full(len(points), np.nan)
+        every = np.ones(len(self.target_vertex), dtype=bool)
         return FrameMetrics(
             area_ratio=np.where(np.isfinite(area), area, np.nan),
             perimeter_ratio=np.where(np.isfinite(perimeter), perimeter, np.nan),
             simple=self._simple(points),
             edge_distortion=distortion,
-            sample_error=error,
+            sample_error=self._sample_error(points, matches, every),
+            own_sample_error=self._sample_error(points, matches, self.own_targets(method)),
         )
 
 
 @dataclass
 class Summary:
-    """One method's metrics over a run: worst (farthest from 1) and mean area
-    ratio, frames whose outline is not simple, worst sample error (NaN if no
-    frame was at a sampled pose) and the sampled positions the method used."""
+    """One method's metrics over a run: the area ratio farthest from 1 (a
+    loss or a gain, whichever is larger) and the mean area ratio, frames whose
+    outline is not simple, the worst error against the method's own samples
+    (`Metrics.own_targets`; NaN if no frame was at a sampled pose), in rig
+    units, and the sampled positions the method used."""
 
     spec: str
     worst_area: float
@@ -211,7 +241,13 @@ def summarize(spec: str, method: str, rig: RigData, metrics: list[FrameMetrics])
     """Summary of one method over the chunks' metrics."""
     area = np.concatenate([m.area_ratio for m in metrics]) if metrics else np.zeros(0)
     simple = np.concatenate([m.simple for m in metrics]) if metrics else np.zeros(0, bool)
-    error = np.concatenate([m.sample_error for m in metrics]) if metrics else np.zeros(0)
+    error = (
+        np.concatenate(
+            [m.sample_error if m.own_sample_error is None else m.own_sample_error for m in metrics]
+        )
+        if metrics
+        else np.zeros(0)
+    )
     finite = area[np.isfinite(area)]
     if len(finite):
         worst = float(finite[np.argmax(np.abs(finite - 1.0))])

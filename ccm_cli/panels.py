@@ -17,6 +17,7 @@ so equal inputs give equal bytes. The GIF is streamed frame by frame to disk
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -41,38 +42,16 @@ from ccm_cli.render import (
     encode_png,
     frame_box,
     image_size,
+    method_styles,
+    shade,
+    union_box,  # noqa: F401 (the compare frames' box, re-exported)
 )
 
-#: Outline colours of the methods in an overlay, and lines of the metrics plot.
-COLOURS = (
-    "#1f77b4",
-    "#d62728",
-    "#2ca02c",
-    "#ff7f0e",
-    "#9467bd",
-    "#8c564b",
-    "#e377c2",
-    "#7f7f7f",
-    "#bcbd22",
-    "#17becf",
-)
-LINESTYLES = ("-", "--", "-.", ":")
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 #: The rule between side-by-side panels.
 RULE = (0xBB, 0xBB, 0xBB)
 #: matplotlib's own defaults, and nothing snapped or simplified away.
 _STYLE = ["default", {"path.simplify": False, "path.snap": False, "text.usetex": False}]
-
-
-def union_box(views: Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
-    """The smallest box holding every ``(xmin, ymin, xmax, ymax)`` view."""
-    v = np.asarray(views, dtype=np.float64).reshape(-1, 4)
-    return (
-        float(v[:, 0].min()),
-        float(v[:, 1].min()),
-        float(v[:, 2].max()),
-        float(v[:, 3].max()),
-    )
 
 
 def _pt(pixels: float) -> float:
@@ -89,13 +68,14 @@ def _ring(points: np.ndarray) -> MplPath:
 class _Panel:
     """One method's outline drawn into an axes, artists built once (overlays)."""
 
-    def __init__(self, ax, parts, colour: str, style: Style):
+    def __init__(self, ax, parts, colour: str, style: Style, dash: str = "-"):
         self.rings = [np.arange(p.outline.start, p.outline.stop) for p in parts]
         empty = [MplPath(np.zeros((1, 2)))] * len(self.rings)
         self.outline = PathCollection(
             empty,
             facecolors="none",
             edgecolors=colour,
+            linestyles=dash,
             linewidths=_pt(style.outline_width),
             joinstyle="round",
             zorder=2,
@@ -128,10 +108,44 @@ class _Bones:
         self.heads.set_data(bones[:, 0, 0], bones[:, 0, 1])
 
 
-def compare_renderer(parts, kinds, labels, view, *, size: int = 512, overlay: bool = False):
-    """The renderer of compare frames: `SideBySide`, or `Overlay` with ``overlay``."""
-    kind = Overlay if overlay else SideBySide
-    return kind(parts, kinds, labels, view, size=size)
+#: How much an inset around a control cluster magnifies its panel.
+INSET_ZOOM = 3.5
+#: Insets per row under a panel, at most.
+INSET_COLUMNS = 4
+
+
+def compare_renderer(
+    parts,
+    kinds,
+    labels,
+    view,
+    *,
+    size: int = 512,
+    overlay: bool = False,
+    names=None,
+    rest=None,
+    clusters=(),
+    markers: bool = True,
+):
+    """The renderer of compare frames: `SideBySide`, or `Overlay` with ``overlay``.
+
+    ``names`` are the specs' method names (their colours, `render.method_styles`),
+    ``rest`` the bind positions (marker density), ``clusters`` ``(name,
+    flat vertex indices)`` per control cluster (the insets)."""
+    names = list(names) if names is not None else [label.split(":")[0] for label in labels]
+    if overlay:
+        return Overlay(parts, kinds, labels, view, size=size, names=names)
+    return SideBySide(
+        parts,
+        kinds,
+        labels,
+        view,
+        size=size,
+        names=names,
+        rest=rest,
+        clusters=clusters,
+        markers=markers,
+    )
 
 
 class SideBySide:
@@ -139,7 +153,12 @@ class SideBySide:
     between them. Each panel is what `render.FrameRenderer` draws for the
     method (the frames of ``ccm deform``), with the union view box of all
     methods, so every panel has the same scale and place, and the method's
-    spec and the frame number as its title.
+    spec (in its colour) and the frame number as its title. Under each panel,
+    one inset per control cluster shows its joint magnified `INSET_ZOOM`
+    times, centred where the methods put the cluster on average (so the
+    insets of all panels show the same place, and the few pixels by which the
+    methods differ at an elbow become visible); a box on the panel marks
+    where each inset looks. A legend of the markers runs along the bottom.
 
     Parameters
     ----------
@@ -148,23 +167,96 @@ class SideBySide:
     labels : list of str, the method specs, one per method
     view : (xmin, ymin, xmax, ymax), the union of the methods' view boxes
     size : int, the longer side of a panel in pixels
+    names : list of str, the specs' method names (their colours)
+    rest : (n, 2) float, bind positions (markers are left out where too dense)
+    clusters : sequence of (name, (k,) int), the control clusters
+    markers : bool, draw vertex markers at all
     """
 
-    def __init__(self, parts, kinds, labels, view, *, size: int = 512):
+    def __init__(
+        self,
+        parts,
+        kinds,
+        labels,
+        view,
+        *,
+        size: int = 512,
+        names=None,
+        rest=None,
+        clusters=(),
+        markers: bool = True,
+    ):
         self.labels = list(labels)
+        names = list(names) if names is not None else [label.split(":")[0] for label in labels]
+        self.colours = [c for c, _ in method_styles(names)]
         self.panels = [
-            FrameRenderer(parts, kinds, view, size=size, title=label) for label in self.labels
+            FrameRenderer(
+                parts,
+                kinds,
+                view,
+                size=size,
+                title=label,
+                style=replace(STYLE, text=_darker(colour)),
+                markers=markers,
+                rest=rest,
+            )
+            for label, colour in zip(self.labels, self.colours, strict=True)
         ]
         first = self.panels[0]
-        self.panel_width = first.width
-        self.width, self.height = first.width * len(self.panels), first.height
+        self.panel_width, self.panel_height = first.width, first.height
         self.rule = max(1, round(size / REFERENCE_SIZE))
+        self.clusters = [(str(n), np.asarray(v, dtype=np.int64)) for n, v in clusters if len(v)]
+        k = len(self.clusters)
+        self.inset_columns = min(max(k, 1), INSET_COLUMNS)
+        self.inset_side = self.panel_width // max(self.inset_columns, 2) if k else 0
+        rows = -(-k // self.inset_columns) if k else 0
+        side = self.inset_side
+        # Rig units an inset shows: its pixels at INSET_ZOOM times the panel's scale.
+        half = side / (INSET_ZOOM * first.scale) / 2.0 if k else 1.0
+        self.inset_half = half
+        inset_style = replace(STYLE, font_size=1.6 * STYLE.font_size)
+        self.insets = [
+            [
+                FrameRenderer(
+                    parts,
+                    kinds,
+                    (-half, -half, half, half),
+                    size=side,
+                    title=name,
+                    style=inset_style,
+                    markers=markers,
+                )
+                for name, _ in self.clusters
+            ]
+            for _ in self.colours
+        ]
+        self.legend_height = max(14, round(22 * size / REFERENCE_SIZE))
+        self.top = self.panel_height + rows * side
+        self.width = self.panel_width * len(self.panels)
+        self.height = self.top + self.legend_height
+        self.hidden = first.markers
         self._rgba: np.ndarray | None = None
+        self._legend: np.ndarray | None = None
 
     def prepare(self) -> None:
         """Build every panel's figure (`render.FrameRenderer.prepare`)."""
         for panel in self.panels:
             panel.prepare()
+        for row in self.insets:
+            for inset in row:
+                inset.prepare()
+
+    def centres(self, positions: Sequence[np.ndarray]) -> np.ndarray:
+        """Where each inset looks, (k, 2): the mean over methods of the mean
+        of the cluster's vertices."""
+        if not self.clusters:
+            return np.zeros((0, 2))
+        return np.array(
+            [
+                np.mean([pos[idx].mean(axis=0) for pos in positions], axis=0)
+                for _, idx in self.clusters
+            ]
+        )
 
     def rgb(self, positions: Sequence[np.ndarray], bones: np.ndarray, frame: int) -> np.ndarray:
         """The frame as an ``(H, W, 3)`` uint8 image, overwritten by the next frame.
@@ -177,18 +269,129 @@ class SideBySide:
         """
         if self._rgba is None:
             self._rgba = np.empty((self.height, self.width, 4), dtype=np.uint8)
+            self._rgba[...] = 255
+            self._legend = legend_strip(
+                self.width,
+                self.legend_height,
+                self.panels[0].style,
+                self.hidden,
+                bool(self.clusters),
+            )
         # Copied as one 32-bit word a pixel: 3-byte pixels copy several times slower.
         words = self._rgba.view(np.uint32)
-        w = self.panel_width
+        w, h, side = self.panel_width, self.panel_height, self.inset_side
+        centres = self.centres(positions)
         for i, (panel, pos) in enumerate(zip(self.panels, positions, strict=True)):
-            words[:, i * w : (i + 1) * w] = panel.rgba(pos, bones, frame=frame).view(np.uint32)
+            x0 = i * w
+            words[:h, x0 : x0 + w] = panel.rgba(pos, bones, frame=frame).view(np.uint32)
+            for c, (inset, centre) in enumerate(zip(self.insets[i], centres, strict=True)):
+                col, row = c % self.inset_columns, c // self.inset_columns
+                top, left = h + row * side, x0 + col * side
+                image = inset.rgba(pos - centre, bones - centre, frame=None)
+                words[top : top + side, left : left + side] = image.view(np.uint32)
+                _frame_rect(self._rgba, top, left, top + side - 1, left + side - 1, RULE)
+                # Where the inset looks, on the panel.
+                lo = panel.to_pixels(centre + (-self.inset_half, self.inset_half))
+                hi = panel.to_pixels(centre + (self.inset_half, -self.inset_half))
+                _frame_rect(
+                    self._rgba,
+                    int(round(lo[1])),
+                    x0 + int(round(lo[0])),
+                    int(round(hi[1])),
+                    x0 + int(round(hi[0])),
+                    BOX,
+                    clip=(0, x0, h - 1, x0 + w - 1),
+                )
             if i:
-                self._rgba[:, i * w : i * w + self.rule, :3] = RULE
+                self._rgba[: self.top, x0 : x0 + self.rule, :3] = RULE
+        self._rgba[self.top :, :, :] = self._legend
         return self._rgba[..., :3]
 
     def png(self, positions, bones, frame: int) -> bytes:
         """The frame as PNG bytes (8-bit RGB, no metadata)."""
         return encode_png(self.rgb(positions, bones, frame))
+
+
+#: The box on a panel marking where an inset looks.
+BOX = (0x99, 0x99, 0x99)
+
+
+def _darker(colour: str) -> str:
+    """A method's colour darkened for text on white."""
+    return shade(colour, 1)
+
+
+def _frame_rect(rgba, top, left, bottom, right, colour, clip=None) -> None:
+    """A one-pixel rectangle outline into ``rgba`` (rows top..bottom, columns
+    left..right, inclusive), clipped to ``clip`` (top, left, bottom, right)."""
+    t0, l0, b0, r0 = clip if clip is not None else (0, 0, rgba.shape[0] - 1, rgba.shape[1] - 1)
+    if bottom < t0 or top > b0 or right < l0 or left > r0:
+        return
+    ct, cb = max(top, t0), min(bottom, b0)
+    cl, cr = max(left, l0), min(right, r0)
+    for row in (top, bottom):
+        if t0 <= row <= b0:
+            rgba[row, cl : cr + 1, :3] = colour
+    for col in (left, right):
+        if l0 <= col <= r0:
+            rgba[ct : cb + 1, col, :3] = colour
+
+
+def legend_strip(width: int, height: int, style: Style, markers: str, insets: bool) -> np.ndarray:
+    """The legend along the bottom of a compare frame, ``(height, width, 4)``
+    uint8: what each marker means, and what the insets are."""
+    items = []
+    if markers != "none":
+        items.append(("s", style.cluster, style.cluster, "cluster vertex (sampled)"))
+    if markers == "all":
+        items.append(("o", style.background, style.free, "free vertex (on the spline)"))
+        items.append(("o", style.rigid, style.rigid, "rigid vertex (one bone)"))
+    items.append(("-", style.bone, style.bone, "bone"))
+    with matplotlib.style.context(_STYLE):
+        fig = Figure(figsize=figure_inches(width, height), dpi=DPI, facecolor="#f4f4f4")
+        canvas = FigureCanvasAgg(fig)
+        px = height / 22.0
+        font = {"family": "DejaVu Sans", "size": _pt(11 * px), "color": "#333333"}
+        x = 8 * px
+        for marker, face, edge, text in items:
+            y = 0.5
+            if marker == "-":
+                fig.add_artist(
+                    Line2D(
+                        [x / width, (x + 14 * px) / width],
+                        [y, y],
+                        color=edge,
+                        linewidth=_pt(1.5 * px),
+                        transform=fig.transFigure,
+                    )
+                )
+            else:
+                fig.add_artist(
+                    Line2D(
+                        [(x + 7 * px) / width],
+                        [y],
+                        marker=marker,
+                        markersize=_pt(7 * px),
+                        markerfacecolor=face,
+                        markeredgecolor=edge,
+                        markeredgewidth=_pt(1.2 * px),
+                        linestyle="none",
+                        transform=fig.transFigure,
+                    )
+                )
+            label = fig.text((x + 18 * px) / width, y, text, va="center", ha="left", **font)
+            canvas.draw()
+            box = label.get_window_extent()
+            x = box.x1 + 14 * px
+        notes = []
+        if markers == "cluster":
+            notes.append("free and rigid markers left out: outline too dense")
+        if insets:
+            notes.append(f"insets: each cluster's joint at {INSET_ZOOM:g}x")
+        if notes:
+            fig.text((x + 4 * px) / width, 0.5, "; ".join(notes), va="center", ha="left", **font)
+        canvas.draw()
+        return np.array(canvas.buffer_rgba())
 
 
 class Overlay:
@@ -199,9 +402,12 @@ class Overlay:
     worth a fast path); the figure is built on the first frame.
     """
 
-    def __init__(self, parts, kinds, labels, view, *, size: int = 512):
+    def __init__(self, parts, kinds, labels, view, *, size: int = 512, names=None):
+        names = list(names) if names is not None else [label.split(":")[0] for label in labels]
         self._args = (tuple(parts), np.asarray(kinds), list(labels), tuple(view))
         self._size = int(size)
+        self._names = names
+        self.styles = method_styles(names)
         self.labels = list(labels)
         self.parts = tuple(parts)
         self.width, self.height = image_size(view, size)
@@ -210,7 +416,7 @@ class Overlay:
         self.canvas = None
 
     def __reduce__(self):
-        return (_overlay, (self._args, self._size))
+        return (_overlay, (self._args, self._size, self._names))
 
     def prepare(self) -> None:
         if self.canvas is None:
@@ -234,9 +440,10 @@ class Overlay:
             )
             font = {"family": "DejaVu Sans", "size": _pt(style.font_size), "color": style.text}
             self.text = ax.text(0, 1, "frame", transform=at, ha="left", va="top", zorder=10, **font)
-            colours = [COLOURS[k % len(COLOURS)] for k in range(len(self.labels))]
-            self.panels = [_Panel(ax, self.parts, c, style) for c in colours]
-            handles = [Line2D([], [], color=c, linewidth=2 * _pt(1.5)) for c in colours]
+            self.panels = [_Panel(ax, self.parts, c, style, d) for c, d in self.styles]
+            handles = [
+                Line2D([], [], color=c, linestyle=d, linewidth=2 * _pt(1.5)) for c, d in self.styles
+            ]
             ax.legend(
                 handles,
                 self.labels,
@@ -262,8 +469,8 @@ class Overlay:
         return encode_png(self.rgb(positions, bones, frame))
 
 
-def _overlay(args, size) -> Overlay:
-    return Overlay(*args, size=size)
+def _overlay(args, size, names) -> Overlay:
+    return Overlay(*args, size=size, names=names)
 
 
 class GifWriter:
@@ -308,15 +515,17 @@ class GifWriter:
 
 #: Rows of the metrics plot: (metric, axis label).
 _PLOT_ROWS = (
-    ("area_ratio", "area / bind area"),
-    ("perimeter_ratio", "perimeter / bind"),
-    ("edge_distortion", "max |edge / bind - 1|"),
-    ("sample_error", "sample error"),
+    ("area_ratio", "area / bind area\n(ratio, 1 = kept)"),
+    ("perimeter_ratio", "perimeter / bind\n(ratio)"),
+    ("edge_distortion", "max |edge / bind - 1|\n(fraction)"),
+    ("sample_error", "sample error\n(rig units)"),
     ("simple", "outline simple"),
 )
 
 
-def metrics_png(frames: np.ndarray, labels: Sequence[str], series: Sequence[dict]) -> bytes:
+def metrics_png(
+    frames: np.ndarray, labels: Sequence[str], series: Sequence[dict], names=None
+) -> bytes:
     """Each metric over time, one line per method, as PNG bytes.
 
     Parameters
@@ -324,7 +533,10 @@ def metrics_png(frames: np.ndarray, labels: Sequence[str], series: Sequence[dict
     frames : (F,) int
     labels : the method specs
     series : per method, metric name -> (F,) array (NaN where undefined)
+    names : the specs' method names, for their colours (`render.method_styles`)
     """
+    names = list(names) if names is not None else [label.split(":")[0] for label in labels]
+    styles = method_styles(names)
     with matplotlib.style.context(_STYLE):
         fig = Figure(figsize=(9.0, 11.0), dpi=DPI, facecolor="#ffffff")
         FigureCanvasAgg(fig)
@@ -332,9 +544,10 @@ def metrics_png(frames: np.ndarray, labels: Sequence[str], series: Sequence[dict
         for ax, (name, ylabel) in zip(axes, _PLOT_ROWS, strict=True):
             for k, (label, values) in enumerate(zip(labels, series, strict=True)):
                 y = np.asarray(values[name], dtype=np.float64)
+                colour, dash = styles[k]
                 kwargs = {
-                    "color": COLOURS[k % len(COLOURS)],
-                    "linestyle": LINESTYLES[k % len(LINESTYLES)],
+                    "color": colour,
+                    "linestyle": dash,
                     "linewidth": 1.5,
                     "label": label,
                 }

@@ -383,12 +383,14 @@ def remove_temporaries(folders, pids) -> None:
         files.remove_temporaries(folder, pids)
 
 
-def renderers_for(job, views, size: int) -> list:
+def renderers_for(job, views, size: int, *, markers: bool = True) -> list:
     """One `render.FrameRenderer` per method spec of ``job``."""
     from ccm_cli import render  # matplotlib: only for runs that draw
 
     rig = job.rig
     return [
-        render.FrameRenderer(rig.parts, rig.kinds, view, size=size, title=spec.text)
+        render.FrameRenderer(
+            rig.parts, rig.kinds, view, size=size, title=spec.text, markers=markers, rest=rig.rest
+        )
         for spec, view in zip(job.specs, views, strict=True)
     ]

@@ -91,6 +91,68 @@ class Style:
 
 STYLE = Style()
 
+#: One colour per method, wherever methods are told apart (compare overlays,
+#: insets, metrics plots, the HTML pages, the docs), keyed by method name so
+#: that CCM is the same green in every picture whatever the order of --methods.
+METHOD_COLOURS = {
+    "lbs": "#1f77b4",  # blue
+    "psd": "#ff7f0e",  # orange
+    "ccm": "#2ca02c",  # green
+    "dqs": "#9467bd",  # purple
+}
+#: Colours of methods not in the table (a method added later), by name.
+_OTHER_COLOURS = ("#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
+#: Dash patterns telling apart specs of the same method (``ccm``,
+#: ``ccm:tension=0.5``): the first keeps a solid line.
+METHOD_DASHES = ("-", "--", ":", "-.")
+
+
+def method_colour(name: str) -> str:
+    """The colour of method ``name`` (`METHOD_COLOURS`; others by a stable
+    hash of the name)."""
+    if name in METHOD_COLOURS:
+        return METHOD_COLOURS[name]
+    return _OTHER_COLOURS[sum(name.encode()) % len(_OTHER_COLOURS)]
+
+
+def method_styles(names: Sequence[str]) -> list[tuple[str, str]]:
+    """``(colour, dash)`` per method spec, given the specs' method names in
+    order: the method's colour, and a dash pattern counting the specs of the
+    same method before it (``lbs, ccm, ccm:tension=0.5`` -> solid blue,
+    solid green, dashed green)."""
+    seen: dict[str, int] = {}
+    out = []
+    for name in names:
+        k = seen.get(name, 0)
+        seen[name] = k + 1
+        out.append((method_colour(name), METHOD_DASHES[k % len(METHOD_DASHES)]))
+    return out
+
+
+def shade(colour: str, k: int) -> str:
+    """``colour`` darkened for the k-th spec of the same method (k = 0: itself),
+    where a fill cannot carry a dash pattern."""
+    if k == 0:
+        return colour
+    rgb = [int(colour[i : i + 2], 16) for i in (1, 3, 5)]
+    f = 0.72 ** min(k, 3)
+    return "#" + "".join(f"{int(round(c * f)):02x}" for c in rgb)
+
+
+def markers_fit(rest: np.ndarray, parts: Sequence[PartLayout], scale: float, style: Style) -> bool:
+    """Whether free and rigid vertex markers can be told apart at ``scale``
+    pixels per rig unit: the median outline edge, in pixels, at least a
+    marker's diameter. On a dense mesh (a 20,000-vertex import) circles on
+    every vertex would hide the outline they mark."""
+    lengths = []
+    for part in parts:
+        ring = np.asarray(rest[part.outline], dtype=np.float64)
+        if len(ring) > 1:
+            lengths.append(np.hypot(*(np.roll(ring, -1, axis=0) - ring).T))
+    if not lengths:
+        return True
+    return float(np.median(np.concatenate(lengths))) * scale >= style.free_diameter
+
 
 def view_box(
     points_min: np.ndarray, points_max: np.ndarray, *, margin: float = 0.05
@@ -132,6 +194,17 @@ def _padded(lo: np.ndarray, hi: np.ndarray, margin: float) -> tuple[float, float
         float(centre[1] - half[1]),
         float(centre[0] + half[0]),
         float(centre[1] + half[1]),
+    )
+
+
+def union_box(views: Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
+    """The smallest box holding every ``(xmin, ymin, xmax, ymax)`` view."""
+    v = np.asarray(views, dtype=np.float64).reshape(-1, 4)
+    return (
+        float(v[:, 0].min()),
+        float(v[:, 1].min()),
+        float(v[:, 2].max()),
+        float(v[:, 3].max()),
     )
 
 
@@ -252,6 +325,12 @@ class FrameRenderer:
         The image's longer side in pixels.
     title : str, optional
         Written in the top-left corner, followed by the frame number.
+    markers : bool or str
+        Draw the vertex markers (True, ``"all"``), none (False, ``"none"``),
+        or only the cluster vertices' (``"cluster"``).
+    rest : (n, 2) float, optional
+        Bind positions: where given, free and rigid markers are left out when
+        the outline is too dense for them at this size (`markers_fit`).
     """
 
     def __init__(
@@ -263,11 +342,13 @@ class FrameRenderer:
         size: int = 512,
         title: str | None = None,
         style: Style = STYLE,
+        markers: bool | str = True,
+        rest: np.ndarray | None = None,
     ):
         if int(size) < 1:
             raise ValueError(f"size must be a positive number of pixels, got {size}")
         self._args = (tuple(parts), np.asarray(kinds), tuple(view))
-        self._kwargs = {"size": int(size), "title": title, "style": style}
+        self._kwargs = {"size": int(size), "title": title, "style": style, "markers": markers}
         self.parts = tuple(parts)
         self.kinds = np.asarray(kinds)
         self.view = _checked_view(view)
@@ -278,6 +359,26 @@ class FrameRenderer:
         self.scale = self.width / (self.box[2] - self.box[0])  # pixels per rig unit
         self.style = style.scaled(max(self.size, MIN_STYLE_SIZE) / REFERENCE_SIZE)
         self._geometry = _Geometry(self.parts, self.kinds)
+        #: which markers are drawn: "all", "cluster" (too dense for the rest) or "none"
+        self.markers = {True: "all", False: "none"}.get(markers, markers)
+        if self.markers not in ("all", "cluster", "none"):
+            raise ValueError(
+                f"markers: expected True, False, all, cluster or none, got {markers!r}"
+            )
+        if (
+            self.markers == "all"
+            and rest is not None
+            and not markers_fit(rest, parts, self.scale, self.style)
+        ):
+            self.markers = "cluster"
+        # The decision is made here, once: the pickled renderer carries it.
+        self._kwargs["markers"] = self.markers
+        g = self._geometry
+        none = np.zeros(0, dtype=np.int64)
+        if self.markers != "all":
+            g.rigid, g.free = none, none
+        if self.markers == "none":
+            g.cluster = none
         self._canvas = None  # agg.Canvas, built by the first PNG frame
 
     def __reduce__(self):

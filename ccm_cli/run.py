@@ -38,7 +38,7 @@ from ccm_cli.output import NpyWriter, frame_name, frame_width
 #: The folder of the compare frames.
 PANEL_FOLDER = "compare"
 #: Files `compare` writes at the top of OUT.
-TOP_LEVEL_OUTPUTS = ("metrics.csv", "metrics.png", "manifest.json", "compare.gif")
+TOP_LEVEL_OUTPUTS = ("metrics.csv", "metrics.png", "manifest.json", "compare.gif", "index.html")
 
 
 # -- options ---------------------------------------------------------------------
@@ -61,22 +61,60 @@ def parse_methods(text: str, option: str = "--methods") -> list:
     items = [t.strip() for t in text.split(",")]
     if any(not t for t in items):
         raise UsageError(f"{option} {text!r}: expected comma-separated method specs")
-    return pipeline.parse_specs(items)
+    return parse_specs(items)
+
+
+def parse_specs(texts) -> list:
+    """Method specs (`pipeline.parse_specs`), the method's name read without
+    regard to case (``CCM:tension=0.5`` is ``ccm:tension=0.5``), and an unknown
+    name answered with the nearest known one."""
+    from ccm_cli.methods import REGISTRY
+
+    normal = []
+    for text in texts:
+        name, colon, rest = text.strip().partition(":")
+        if name.lower() in REGISTRY:
+            name = name.lower()
+        elif name:
+            raise UsageError(
+                f"method spec {text.strip()!r}: unknown method {name!r}"
+                + did_you_mean(name.lower(), sorted(REGISTRY))
+                + "; expected one of "
+                + ", ".join(sorted(REGISTRY))
+            )
+        normal.append(name + colon + rest)
+    return pipeline.parse_specs(normal)
+
+
+def did_you_mean(word: str, known) -> str:
+    """``" (did you mean 'ccm'?)"`` for the closest of ``known``, or ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(word, list(known), n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def parse_frames(text: str | None, count: int) -> tuple[int, int]:
-    """``A:B`` -> the clamped range ``A <= n < B`` of an animation of ``count`` frames."""
+    """``A:B`` -> the clamped range ``A <= n < B`` of an animation of ``count``
+    frames; ``N`` alone is the one frame N. Negative frame numbers are refused
+    (they are not counted from the end)."""
     if text is None:
         return 0, count
     a, colon, b = text.partition(":")
-    if not colon:
-        raise UsageError(f"--frames {text!r}: expected A:B (either side may be left out)")
     try:
         start = int(a) if a.strip() else 0
-        stop = int(b) if b.strip() else count
+        stop = (int(b) if b.strip() else count) if colon else start + 1
     except ValueError:
-        raise UsageError(f"--frames {text!r}: expected whole frame numbers A:B") from None
-    start, stop = max(start, 0), min(stop, count)
+        raise UsageError(
+            f"--frames {text!r}: expected A:B (whole frame numbers, either side may be "
+            "left out) or one frame N"
+        ) from None
+    if start < 0 or stop < 0:
+        raise UsageError(
+            f"--frames {text!r}: frame numbers start at 0 (negative numbers do not count "
+            f"from the end; the animation has frames 0 to {count - 1})"
+        )
+    start, stop = start, min(stop, count)
     if start >= stop:
         raise UsageError(
             f"--frames {text!r}: no frames in range (the animation has frames 0 to {count - 1})"
@@ -97,6 +135,9 @@ class Options:
     jobs : worker processes drawing frames (None: one per core)
     resume : keep the frames an interrupted run of the same inputs wrote
     overwrite : replace another run's files in ``out`` (those its manifest lists)
+    view : (x0, y0, x1, y1) pinning every frame's view box, or None to fit it
+        to the animation (SPEC §5)
+    markers : draw vertex markers (where the outline is not too dense for them)
     """
 
     out: Path
@@ -106,6 +147,8 @@ class Options:
     jobs: int | None = None
     resume: bool = False
     overwrite: bool = False
+    view: tuple | None = None
+    markers: bool = True
 
 
 class Report:
@@ -145,6 +188,10 @@ class Job:
     evaluator: pipeline.Evaluator = field(init=False)
 
     def __post_init__(self):
+        from ccm_cli import formats
+
+        if self.loaded_rig is None:
+            self.loaded_rig = formats.load_rig(self.rig_path)
         rig, animator = pipeline.load(self.rig_path, self.anim_path, rig=self.loaded_rig)
         methods = [spec.build(rig) for spec in self.specs]
         seen = set()
@@ -162,6 +209,19 @@ class Job:
     @property
     def count(self) -> int:
         return self.evaluator.count
+
+    @property
+    def clusters(self) -> list:
+        """``(name, (k,) flat vertex indices)`` per control cluster, in rig order
+        (a cluster's name is unique within its part; another part's cluster of
+        the same name is shown as ``part/name``)."""
+        names = [c.name for part in self.loaded_rig.parts for c in part.clusters]
+        out = []
+        for part, layout in zip(self.loaded_rig.parts, self.rig.parts, strict=True):
+            for c in part.clusters:
+                name = c.name if names.count(c.name) == 1 else f"{part.name}/{c.name}"
+                out.append((name, np.asarray(c.vertices, dtype=np.int64) + layout.start))
+        return out
 
     def scan(self, frames, *, views: bool, npys=(), progress: Report = SILENT):
         """Pass one: check the frames and return each method's view box.
@@ -267,9 +327,10 @@ class Run:
         self.width = frame_width(job.count)
         self.drawn = extras is not None or any(frameformats.FORMATS[f].drawn for f in self.formats)
         self.framed = tuple(f for f in self.formats if frameformats.FORMATS[f].per_frame)
-        names = [s.label for s in job.specs] + ([PANEL_FOLDER] if extras is not None else [])
+        panels = extras is not None and getattr(extras, "panels", True)
+        names = [s.label for s in job.specs] + ([PANEL_FOLDER] if panels else [])
         check_outputs_apart(self.out, names, [job.rig_path, job.anim_path])
-        manifest_options = {"formats": list(self.formats), "size": options.size}
+        manifest_options = run_manifest_options(options, self.formats)
         if extras is not None:
             manifest_options.update(extras.manifest_options())
         self.manifest = Manifest.for_job(
@@ -297,6 +358,13 @@ class Run:
         self.views = None
         self.npys: list[NpyWriter] = []
         self.files: list[Path] = []
+        #: frames ``--resume`` found written already and kept
+        self.kept = 0
+
+    @property
+    def written(self) -> int:
+        """Frames this run drew (those of its range it did not keep)."""
+        return self.frames[1] - self.frames[0] - self.kept
 
     def execute(self) -> list[Path]:
         """Check every frame, then write; returns every file written or kept.
@@ -304,6 +372,11 @@ class Run:
         makes it)."""
         with self.lock:
             self.views = self._check()
+            if self.views is not None:
+                self.manifest.views = {
+                    spec.label: [float(v) for v in view]
+                    for spec, view in zip(self.job.specs, self.views, strict=True)
+                }
             panels = self.extras.start(self) if self.extras is not None else None
             self.files = self._write(panels)
             if self.extras is not None:
@@ -314,7 +387,8 @@ class Run:
     # -- pass one --------------------------------------------------------------------
 
     def _check(self):
-        """Pass one (`Job.scan`), with each method's npy written on the way
+        """Pass one (`Job.scan`) and the view boxes (pinned by ``--view``, else
+        from every frame of the animation), with each method's npy written on the way
         when the formats ask for it. If a check fails, the npy temporaries and
         any folder made for them are removed, so the run leaves nothing behind."""
         made: list[Path] = []
@@ -327,9 +401,16 @@ class Run:
                     files.make_folder(folder, made)
                     count = self.frames[1] - self.frames[0]
                     self.npys.append(NpyWriter(folder / name, count, self.job.rig.n))
-            return self.job.scan(
-                self.frames, views=self.drawn, npys=self.npys, progress=self.report
+            pinned = self.options.view
+            views = self.job.scan(
+                self.frames,
+                views=self.drawn and pinned is None,
+                npys=self.npys,
+                progress=self.report,
             )
+            if pinned is not None and self.drawn:
+                views = [tuple(float(v) for v in pinned)] * len(self.job.specs)
+            return views
         except BaseException:
             for npy in self.npys:
                 npy.abort()
@@ -394,7 +475,9 @@ class Run:
         targets = []
         if self.framed:
             renderers = (
-                parallel.renderers_for(self.job, self.views, self.options.size)
+                parallel.renderers_for(
+                    self.job, self.views, self.options.size, markers=self.options.markers
+                )
                 if self.views is not None
                 else [None] * len(self.folders)
             )
@@ -471,6 +554,7 @@ class Run:
                     [i for i in draw if not self._written(int(chunk.frames[i]), targets)],
                     dtype=np.int64,
                 )
+                self.kept += b - a - len(draw)
                 if skipped is not None and b - a > len(draw):
                     skipped(b - a - len(draw))
             if targets and len(draw):
@@ -494,6 +578,18 @@ class Run:
         )
 
 
+def run_manifest_options(options: Options, formats) -> dict:
+    """The options of a run that its manifest records (and `--resume`,
+    `--merge` and `ccm check` compare)."""
+    view = None if options.view is None else [float(v) for v in options.view]
+    return {
+        "formats": list(formats),
+        "size": options.size,
+        "view": view,
+        "markers": options.markers,
+    }
+
+
 def check_outputs_apart(out: Path, folders, inputs) -> None:
     """Refuse a run whose outputs would overwrite one of its inputs."""
     out = Path(out).resolve()
@@ -503,12 +599,13 @@ def check_outputs_apart(out: Path, folders, inputs) -> None:
         except ValueError:
             continue
         top = len(rel.parts) == 1 and (
-            rel.name in TOP_LEVEL_OUTPUTS or re.fullmatch(r"manifest_\d+-\d+\.json", rel.name)
+            rel.name in TOP_LEVEL_OUTPUTS
+            or re.fullmatch(r"(manifest_\d+-\d+\.json|index_\d+-\d+\.html)", rel.name)
         )
         framed = (
             len(rel.parts) == 2
             and rel.parts[0] in folders
-            and rel.name.startswith(("frame_", "vertices"))
+            and rel.name.startswith(("frame_", "vertices", "animation"))
         )
         if top or framed:
             raise UsageError(f"output {str(out / rel)!r} would overwrite input {str(path)!r}")
@@ -517,11 +614,29 @@ def check_outputs_apart(out: Path, folders, inputs) -> None:
 # -- the library API of the commands ---------------------------------------------------
 
 
-def deform(rig_path, anim_path, spec: str, options: Options, *, report: Report = SILENT) -> Run:
-    """`ccm deform`: one method spec over an animation into ``options.out``."""
-    specs = pipeline.parse_specs([spec])
-    parse_formats(",".join(options.formats))
+def deform(
+    rig_path,
+    anim_path,
+    spec: str,
+    options: Options,
+    *,
+    report: Report = SILENT,
+    html: bool = False,
+    gif: bool = False,
+) -> Run:
+    """`ccm deform`: one method spec over an animation into ``options.out``;
+    with ``html`` the page ``OUT/index.html``, with ``gif`` the GIF of its PNG
+    frames (`comparison.CompareOutputs` without the compare panels)."""
+    specs = parse_specs([spec])
+    formats = parse_formats(",".join(options.formats))
+    if gif and "png" not in formats:
+        raise UsageError("--gif is made of the PNG frames: add png to --format")
     job = Job(str(rig_path), str(anim_path), specs, warn=report.warn)
-    run = Run(job, options, command="deform", report=report)
+    extras = None
+    if html or gif:
+        from ccm_cli.comparison import CompareOutputs
+
+        extras = CompareOutputs(gif=gif, panels=False, page=html)
+    run = Run(job, options, command="deform", extras=extras, report=report)
     run.execute()
     return run

@@ -127,7 +127,9 @@ def test_writes_every_method_compare_frames_and_metrics(files, tmp_path):
     compare = sorted(p.name for p in (out / "compare").iterdir())
     assert compare == [f"frame_{n:05d}.png" for n in range(FRAMES)]
     width, height = Image.open(out / "compare" / "frame_00000.png").size
-    assert width % 5 == 0 and max(width // 5, height) == 64  # five panels of --size 64
+    # Five panels of --size 64 (the strip is wide), the cluster's inset under
+    # each and the marker legend under all.
+    assert width == 5 * 64 and height > 64
     assert (out / "metrics.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     assert (out / "metrics.csv").read_text().startswith(CSV_HEADER)
@@ -199,7 +201,7 @@ def test_overlay_and_gif(files, tmp_path):
     assert result.exit_code == 0, result.output
     w_side, h_side = Image.open(side / "compare" / "frame_00003.png").size
     w_over, h_over = Image.open(over / "compare" / "frame_00003.png").size
-    assert (w_side, h_side) == (2 * w_over, h_over)
+    assert w_side == 2 * w_over and h_side > h_over  # insets and legend under the panels
     gif = Image.open(over / "compare.gif")
     assert gif.size == (w_over, h_over)
     assert gif.n_frames == FRAMES
@@ -208,9 +210,9 @@ def test_overlay_and_gif(files, tmp_path):
     frame = np.asarray(gif.convert("RGB"), dtype=np.int16)
     png = np.asarray(Image.open(over / "compare" / "frame_00003.png").convert("RGB"), np.int16)
     assert np.sqrt(np.mean((frame - png) ** 2)) < 4.0
-    # Two methods in distinct colours: both outline colours appear.
+    # Two methods in their own colours: LBS blue, DQS purple.
     colours = {tuple(c) for c in png.reshape(-1, 3).tolist()}
-    assert (0x1F, 0x77, 0xB4) in colours and (0xD6, 0x27, 0x28) in colours
+    assert (0x1F, 0x77, 0xB4) in colours and (0x94, 0x67, 0xBD) in colours
 
 
 def test_frames_range_writes_only_those(files, tmp_path):
@@ -294,10 +296,17 @@ def test_a_one_method_compare_frame_is_the_deform_frame(files, tmp_path):
     # Every panel is the method's own frame drawn into the union of the views:
     # with one method that union is the method's view, so the pictures agree.
     out = tmp_path / "out"
+    # The panel's title is in the method's colour, and a grey box marks where
+    # each inset under it looks; every other pixel is the deform frame's.
     assert _compare(files, out, "--methods", "ccm", "--format", "png").exit_code == 0
     for frame in range(FRAMES):
         name = f"frame_{frame:05d}.png"
-        assert (out / "compare" / name).read_bytes() == (out / "ccm" / name).read_bytes()
+        own = np.asarray(Image.open(out / "ccm" / name).convert("RGB"))
+        both = np.asarray(Image.open(out / "compare" / name).convert("RGB"))[: own.shape[0]]
+        assert both.shape == own.shape
+        differ = np.any(both != own, axis=2)
+        title = 20  # rows of the title at --size 64
+        assert (both[title:][differ[title:]] == 0x99).all()
 
 
 def test_panels_share_one_scale_with_a_rule_between(files, tmp_path):
@@ -306,13 +315,14 @@ def test_panels_share_one_scale_with_a_rule_between(files, tmp_path):
     rgb = np.asarray(Image.open(out / "compare" / "frame_00004.png").convert("RGB"))
     width = rgb.shape[1] // 3
     assert rgb.shape[1] == 3 * width
+    rgb = rgb[:-14]  # the legend along the bottom (14 px at --size 64)
     for i in (1, 2):
         assert (rgb[:, i * width] == 0xBB).all()  # the rule
     panels = [rgb[:, i * width + 1 : (i + 1) * width] for i in range(3)]
     assert not np.array_equal(panels[0], panels[1])  # the elbows differ
     # At rest every method gives the bind outline: the panels differ in their
     # titles alone (the top rows), so they map the rig with one scale and place.
-    rest = np.asarray(Image.open(out / "compare" / "frame_00000.png").convert("RGB"))
+    rest = np.asarray(Image.open(out / "compare" / "frame_00000.png").convert("RGB"))[:-14]
     rest = [rest[:, i * width + 1 : (i + 1) * width] for i in range(3)]
     rows = np.flatnonzero(np.any(rest[0] != rest[1], axis=(1, 2)))
     assert len(rows) and rows.max() < rgb.shape[0] // 3

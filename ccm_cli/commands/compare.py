@@ -7,8 +7,7 @@ from __future__ import annotations
 import click
 
 from ccm_cli import comparison
-from ccm_cli.commands.options import run_options, run_settings
-from ccm_cli.commands.progress import Progress
+from ccm_cli.commands.options import note, plural, progress, run_options, run_settings, wrote_line
 from ccm_cli.errors import UsageError
 
 
@@ -37,10 +36,13 @@ def command(rig, anim, methods, overlay, gif, merge, **given):
     """Compare deformation methods on RIG and ANIM, side by side, with metrics.
 
     Writes each spec's frames as `ccm deform` does (OUT/<label>/), the methods
-    side by side at one scale in OUT/compare/frame_NNNNN.png, OUT/metrics.csv
-    (area and perimeter ratios, simplicity, edge distortion and sample error
-    per frame and method), OUT/metrics.png, and with --gif OUT/compare.gif of
-    the frames written. Prints a summary per method at the end.
+    side by side at one scale in OUT/compare/frame_NNNNN.png (with a close-up
+    of every control cluster's joint), OUT/metrics.csv (area and perimeter
+    ratios, simplicity, edge distortion and sample error per frame and
+    method), OUT/metrics.png, OUT/index.html (the methods frame by frame in a
+    browser, overlaid or side by side, coloured by their distance from LBS),
+    and with --gif OUT/compare.gif of the frames written. Prints a summary
+    per method at the end.
     """
     options = run_settings(given)
     outputs = comparison.CompareOutputs(overlay=overlay, gif=gif)
@@ -50,16 +52,20 @@ def command(rig, anim, methods, overlay, gif, merge, **given):
                 "--merge joins shards already written: give it no --frames or --resume"
             )
         summaries = comparison.merge(
-            rig, anim, methods, options, outputs=outputs, report=Progress()
+            rig, anim, methods, options, outputs=outputs, report=progress(given)
         )
         click.echo(comparison.summary_table(summaries))
-        click.echo(f"ccm: merged the compare shards in {options.out}", err=True)
+        note(given, f"merged the compare shards in {options.out}; open {options.out}/index.html")
         return
-    run = comparison.compare(rig, anim, methods, options, outputs=outputs, report=Progress())
-    start, stop = run.frames
+    run = comparison.compare(rig, anim, methods, options, outputs=outputs, report=progress(given))
     click.echo(comparison.summary_table(run.extras.summaries))
-    click.echo(
-        f"ccm: compared {len(run.job.specs)} methods over frames {start} to {stop - 1}; "
-        f"wrote {run.out}",
-        err=True,
+    where = (
+        f"; open {run.out}/index.html to see them frame by frame"
+        if run.extras.collector is not None
+        else " (a shard: compare --merge writes index.html, metrics.png and the GIF)"
+    )
+    note(
+        given,
+        f"compared {plural(len(run.job.specs), 'method')} over {wrote_line(run)}; "
+        f"wrote {run.out}{where}",
     )

@@ -21,8 +21,27 @@ def check_size(size: int) -> int:
     return size
 
 
+def parse_view(text: str | None):
+    """``x0,y0,x1,y1`` -> a view box of four finite numbers with x0 < x1, y0 < y1."""
+    if text is None:
+        return None
+    import math
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 4 or not all(math.isfinite(v) for v in values):
+        raise UsageError(f"--view {text!r}: expected four numbers x0,y0,x1,y1 (rig units)")
+    x0, y0, x1, y1 = values
+    if not (x0 < x1 and y0 < y1):
+        raise UsageError(f"--view {text!r}: expected x0 < x1 and y0 < y1")
+    return (x0, y0, x1, y1)
+
+
 def run_options(*, size_help: str):
-    """-o/--out, --format, --frames, --size, --jobs, --overwrite and --resume."""
+    """-o/--out, --format, --frames, --size, --view, --no-markers, --jobs,
+    --overwrite, --resume and --quiet."""
 
     def decorate(command):
         options = [
@@ -39,9 +58,22 @@ def run_options(*, size_help: str):
             click.option(
                 "--frames",
                 default=None,
-                help="Frames A:B to write (A <= n < B); either side optional.",
+                help="Frames A:B to write (A <= n < B; either side optional), or one frame N.",
             ),
             click.option("--size", default=512, show_default=True, type=int, help=size_help),
+            click.option(
+                "--view",
+                default=None,
+                metavar="X0,Y0,X1,Y1",
+                help="Pin the view box of every frame (rig units) instead of fitting it to "
+                "the animation, so that baselines stay put when the animation changes.",
+            ),
+            click.option(
+                "--no-markers",
+                is_flag=True,
+                help="Draw no vertex markers (they are left out by themselves where the "
+                "outline is too dense for them).",
+            ),
             click.option(
                 "--jobs",
                 "-j",
@@ -60,6 +92,12 @@ def run_options(*, size_help: str):
                 is_flag=True,
                 help="Keep the frames an interrupted run of the same inputs and options "
                 "already wrote into OUT; write the rest.",
+            ),
+            click.option(
+                "--quiet",
+                "-q",
+                is_flag=True,
+                help="No progress and no closing line on stderr; warnings and errors still.",
             ),
         ]
         return functools.reduce(lambda c, option: option(c), reversed(options), command)
@@ -80,4 +118,33 @@ def run_settings(given: dict):
         jobs=given["jobs"],
         resume=given["resume"],
         overwrite=given["overwrite"],
+        view=parse_view(given["view"]),
+        markers=not given["no_markers"],
     )
+
+
+def progress(given: dict):
+    """The `commands.progress.Progress` for the run: silent with --quiet."""
+    from ccm_cli.commands.progress import Progress
+
+    return Progress(quiet=given["quiet"])
+
+
+def note(given: dict, message: str) -> None:
+    """A closing line on stderr, unless --quiet."""
+    if not given["quiet"]:
+        click.echo(f"ccm: {message}", err=True)
+
+
+def plural(n: int, noun: str) -> str:
+    """``1 method``, ``3 methods``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+def wrote_line(run) -> str:
+    """What a run wrote: ``frames 0 to 84`` and, after --resume, how many it kept."""
+    start, stop = run.frames
+    text = f"frame {start}" if stop - start == 1 else f"frames {start} to {stop - 1}"
+    if run.resuming:
+        text += f" (kept {plural(run.kept, 'frame')} already written, wrote {run.written})"
+    return text
