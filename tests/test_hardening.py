@@ -262,7 +262,8 @@ def test_compare_shards_merge_into_the_whole_runs_files_byte_for_byte(inputs, tm
     names = sorted(p.name for p in shards.iterdir())
     # A shard writes its metrics under its frames, and no whole-run outputs.
     assert "metrics_00004-00009.csv" in names
-    assert not {"metrics.csv", "metrics.png", "compare.gif", "manifest.json"} & set(names)
+    whole = {"metrics.csv", "metrics.png", "compare.gif", "manifest.json", "index.html"}
+    assert not whole & set(names)
     status, err = ccm("compare", rig, anim, "-o", shards, *common, "--merge")
     assert status == 0, err
     assert _tree_bytes(shards) == _tree_bytes(tmp_path / "full")

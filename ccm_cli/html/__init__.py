@@ -31,10 +31,19 @@ def asset(name: str) -> str:
     return resources.files(__name__).joinpath(name).read_text(encoding="utf-8")
 
 
-def stride(count: int, methods: int, vertices: int, *, budget: int = PAGE_VERTEX_FRAMES) -> int:
-    """Keep every k-th frame so that methods x frames x vertices fits ``budget``."""
+def stride(count: int, methods: int, vertices: int, *, budget: int | None = None) -> int:
+    """Keep every k-th frame so that methods x frames x vertices fits ``budget``
+    (default `PAGE_VERTEX_FRAMES`)."""
+    budget = PAGE_VERTEX_FRAMES if budget is None else budget
     per_frame = max(1, methods * vertices)
     return max(1, math.ceil(count * per_frame / budget))
+
+
+def ordinal(k: int) -> str:
+    """``1st``, ``2nd``, ``3rd``, ``4th``, ``11th``, ``22nd``."""
+    if 10 <= k % 100 <= 20:
+        return f"{k}th"
+    return f"{k}{ {1: 'st', 2: 'nd', 3: 'rd'}.get(k % 10, 'th') }"
 
 
 def quantize(points: np.ndarray, box) -> tuple[str, list, list]:

@@ -33,7 +33,7 @@ class Collector:
     budget : vertex-frames the page may hold (`html.PAGE_VERTEX_FRAMES`)
     """
 
-    def __init__(self, job, frames, *, budget: int = html.PAGE_VERTEX_FRAMES):
+    def __init__(self, job, frames, *, budget: int | None = None):
         self.job = job
         self.start, self.stop = frames
         m, n = len(job.specs), job.rig.n
@@ -84,7 +84,7 @@ class Collector:
         note = ""
         if self.stride > 1:
             note = (
-                f"every {self.stride}th frame of {count} is shown, to keep this page under "
+                f"every {html.ordinal(self.stride)} frame of {count} is shown, to keep this page under "
                 f"{html.PAGE_VERTEX_FRAMES:,} vertex-frames ({m} methods x {n} vertices); "
                 "the PNG frames and metrics.csv hold every frame"
             )
