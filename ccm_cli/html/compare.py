@@ -84,8 +84,8 @@ class Collector:
         note = ""
         if self.stride > 1:
             note = (
-                f"every {html.ordinal(self.stride)} frame of {count} is shown, to keep this page under "
-                f"{html.PAGE_VERTEX_FRAMES:,} vertex-frames ({m} methods x {n} vertices); "
+                f"every {html.ordinal(self.stride)} frame of {count} is shown, to keep this "
+                f"page under {html.PAGE_VERTEX_FRAMES:,} vertex-frames ({m} methods x {n} vertices); "
                 "the PNG frames and metrics.csv hold every frame"
             )
         parts = [
