@@ -85,8 +85,8 @@ class Collector:
         if self.stride > 1:
             note = (
                 f"every {html.ordinal(self.stride)} frame of {count} is shown, to keep this "
-                f"page under {html.PAGE_VERTEX_FRAMES:,} vertex-frames ({m} methods x {n} vertices); "
-                "the PNG frames and metrics.csv hold every frame"
+                f"page under {html.PAGE_VERTEX_FRAMES:,} vertex-frames ({m} methods x {n} "
+                "vertices); the PNG frames and metrics.csv hold every frame"
             )
         parts = [
             {
