@@ -150,3 +150,96 @@ def test_stride_bounds_the_vertex_frames():
     assert html.stride(85, 4, 50) == 1
     assert html.stride(10, 1, 10_000_000) == 25  # one frame: the first
     assert html.ordinal(2) == "2nd" and html.ordinal(13) == "13th" and html.ordinal(23) == "23rd"
+
+
+def _anim_reaching(angle: float) -> dict:
+    return anim_for({"lower": {"rotation": [{"t": 0, "value": 0}, {"t": 1.0, "value": angle}]}})
+
+
+@pytest.fixture
+def checked(tmp_path):
+    """A baseline and an output whose animation reaches further at its end:
+    the late frames move, and the view box grows with them."""
+    rig = write_json(tmp_path / "rig.json", strip_rig())
+    base, out = tmp_path / "base", tmp_path / "out"
+    for folder, angle in ((base, 80), (out, 84)):
+        anim = write_json(tmp_path / f"anim{angle}.json", _anim_reaching(angle))
+        _run("deform", rig, anim, "-o", folder, "--size", "96", "--format", "png,csv,svg")
+    return base, out
+
+
+def test_a_moved_view_box_is_one_finding(checked, tmp_path):
+    base, out = checked
+    result = CliRunner().invoke(cli, ["check", str(base), str(out)])
+    assert result.exit_code == 1
+    lines = result.output.splitlines()
+    notes = [line for line in lines if "the view box changed" in line]
+    assert len(notes) == 1 and "--view" in notes[0]
+    # Frame 0 is at rest in both runs: its CSV matches, its pictures moved with
+    # the box, and they are not listed one by one.
+    assert not any("frame_00000.png" in line for line in lines)
+    data = json.loads(CliRunner().invoke(cli, ["check", str(base), str(out), "--report",
+                                               str(tmp_path / "r.json")]).output and
+                      (tmp_path / "r.json").read_text())  # fmt: skip
+    causes = {f["path"]: f["cause"] for f in data["files"]}
+    assert causes["ccm/frame_00000.png"] == "view" and causes["ccm/frame_00010.png"] is None
+
+
+def test_a_pinned_view_keeps_the_pictures_of_unmoved_frames(tmp_path):
+    rig = write_json(tmp_path / "rig.json", strip_rig())
+    base, out = tmp_path / "base", tmp_path / "out"
+    for folder, angle in ((base, 80), (out, 84)):
+        anim = write_json(tmp_path / f"anim{angle}.json", _anim_reaching(angle))
+        _run("deform", rig, anim, "-o", folder, "--size", "96", "--format", "png",
+             "--view", "-50,-150,350,150")  # fmt: skip
+    assert (base / "ccm" / "frame_00000.png").read_bytes() == (
+        out / "ccm" / "frame_00000.png"
+    ).read_bytes()
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["run"]["view"] == [-50.0, -150.0, 350.0, 150.0]
+    assert manifest["views"]["ccm"] == [-50.0, -150.0, 350.0, 150.0]
+
+
+def test_check_report_in_a_browser(checked, tmp_path):
+    base, out = checked
+    report = tmp_path / "report.html"
+    result = CliRunner().invoke(cli, ["check", str(base), str(out), "--html", str(report)])
+    assert result.exit_code == 1 and f"html: {report}" in result.output
+    text = report.read_text()
+    assert "http://" not in text.replace('xmlns="http://www.w3.org/2000/svg"', "")
+    with page() as tab:
+        tab.goto(report.resolve().as_uri())
+        tab.wait_for_function("window.ccmReport && window.ccmReport.ready")
+        assert tab.locator(".view-note").count() == 1
+        frames = tab.eval_on_selector_all(".finding", "els => els.map(e => +e.dataset.frame)")
+        # Frames that moved, largest difference first: the last frame moved most.
+        assert frames[0] == 10 and 0 not in frames
+        moved = tab.eval_on_selector_all(
+            ".finding table tr:nth-child(2) td:last-child", "els => els.map(e => +e.textContent)"
+        )
+        assert moved == sorted(moved, reverse=True)
+        # Baseline, output and difference, all decoded by the browser.
+        sizes = tab.eval_on_selector_all(
+            ".finding:first-of-type img", "els => els.map(e => e.naturalWidth)"
+        )
+        assert len(sizes) == 3 and min(sizes) > 0
+        tab.fill("#filter", "frame 10")
+        assert tab.evaluate("window.ccmReport.visible") == 1
+        tab.fill("#filter", "")
+        tab.screenshot(path=str(tmp_path / "check.png"))
+        # Identical files are listed, collapsed.
+        assert tab.evaluate("document.querySelector('#identical').open") is False
+        assert "ccm/frame_00000.csv" in tab.inner_html("#identical")
+        assert tab.errors == []
+
+
+def test_check_page_amplifies_a_one_pixel_change():
+    from ccm_cli.html.check import amplified
+
+    a = np.full((8, 8, 3), 255, dtype=np.uint8)
+    b = a.copy()
+    b[3, 4] = [250, 255, 255]
+    image, gain = amplified(a, b)
+    assert gain == pytest.approx(51.0)
+    assert tuple(image[3, 4]) == (230, 0, 160)  # full strength: the largest change
+    assert (image[0, 0] == image[7, 7]).all() and image[0, 0, 1] > 200  # faded baseline

@@ -43,6 +43,9 @@ class FileResult:
     location: dict = field(default_factory=dict)
     diff_image: str | None = None
     seconds: float = 0.0
+    #: why a picture differs when it is not the geometry: ``"view"`` for a
+    #: frame whose vertices match but whose method's view box changed
+    cause: str | None = None
 
     @property
     def group(self) -> str:
@@ -82,6 +85,23 @@ class CheckReport:
     results: list[FileResult]
     diff_dir: str | None = None  # where diff images went, if any was written
     seconds: float = 0.0
+    #: method folder -> (baseline view box, output view box), where the two
+    #: runs' manifests record different ones
+    view_changes: dict = field(default_factory=dict)
+
+    def notes(self) -> list[str]:
+        """One line per method folder whose view box changed: its pictures
+        differ by that alone where their vertices match."""
+        out = []
+        for group, (old, new) in sorted(self.view_changes.items()):
+            moved = [r for r in self.results if r.group == group and r.cause == "view"]
+            out.append(
+                f"{group}/: the view box changed from {_box(old)} to {_box(new)} (the "
+                f"animation's extent moved), so {len(moved)} PNG/SVG frames differ by it alone "
+                "(their vertex CSVs match); pin the box with --view X0,Y0,X1,Y1 for stable "
+                "baselines"
+            )
+        return out
 
     @property
     def failures(self) -> list[FileResult]:
@@ -132,6 +152,7 @@ class CheckReport:
                 "tol_rms": self.tolerance.tol_rms,
             },
             "diff_dir": self.diff_dir,
+            "notes": self.notes(),
             "summary": {
                 "files": len(self.results),
                 "differ": len(self.failures),
@@ -158,6 +179,7 @@ class CheckReport:
                     "message": r.message,
                     "location": r.location,
                     "diff_image": r.diff_image,
+                    "cause": r.cause,
                 }
                 for r in self.results
             ],
@@ -259,6 +281,17 @@ def write_json_report(path: str | os.PathLike, report: CheckReport) -> None:
 
 def write_junit_report(path: str | os.PathLike, report: CheckReport) -> None:
     write_atomic(path, report.to_junit())
+
+
+def _box(view) -> str:
+    return "[" + ", ".join(f"{float(v):.6g}" for v in view) + "]"
+
+
+def write_html_report(path: str | os.PathLike, report: CheckReport) -> None:
+    """``--html``: the report as a page (`ccm_cli.html.check`)."""
+    from ccm_cli.html.check import report_page
+
+    write_atomic(path, report_page(report))
 
 
 def _json_number(value: float | None):

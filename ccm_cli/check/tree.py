@@ -305,6 +305,8 @@ def compare_trees(
                 wrote_diff = True
         result.seconds = time.perf_counter() - t0
         results.append(result)
+    changes = view_changes(base, out, files_b, files_o)
+    mark_view_moves(results, changes)
     return CheckReport(
         str(base),
         str(out),
@@ -312,7 +314,49 @@ def compare_trees(
         results,
         diff_dir=str(diff_root) if wrote_diff else None,
         seconds=time.perf_counter() - start,
+        view_changes=changes,
     )
+
+
+def _views(root: Path, listed: set[str]) -> dict:
+    """Method folder -> view box, from the ccm manifests at the top of a tree."""
+    views = {}
+    for rel in sorted(listed):
+        if "/" in rel or not _is_manifest_name(rel.lower()):
+            continue
+        try:
+            data = json.loads(_read(root / rel))
+        except (InputError, ValueError):
+            continue
+        if isinstance(data, dict) and isinstance(data.get("views"), dict):
+            views.update(data["views"])
+    return views
+
+
+def view_changes(base: Path, out: Path, files_b: set[str], files_o: set[str]) -> dict:
+    """Method folder -> (baseline box, output box) where the two runs'
+    manifests record different view boxes."""
+    old, new = _views(base, files_b), _views(out, files_o)
+    return {
+        group: (old[group], new[group])
+        for group in sorted(set(old) & set(new))
+        if [float(v) for v in old[group]] != [float(v) for v in new[group]]
+    }
+
+
+def mark_view_moves(results: list[FileResult], changes: dict) -> None:
+    """Mark ``cause="view"`` on the differing PNG/SVG frames of a folder whose
+    view box changed where the frame's vertex CSV matches (or there is none):
+    they are one finding, the moved box, not one per frame."""
+    if not changes:
+        return
+    by_path = {r.path: r for r in results}
+    for r in results:
+        if r.group not in changes or r.status != DIFFER or r.kind not in ("png", "svg"):
+            continue
+        csv = by_path.get(r.path.rsplit(".", 1)[0] + ".csv")
+        if csv is None or csv.status == MATCH:
+            r.cause = "view"
 
 
 # --------------------------------------------------------------------------

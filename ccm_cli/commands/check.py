@@ -76,6 +76,14 @@ def _non_negative(ctx, param, value):
     help="Write JUnit XML: one test case per file (classname = method folder).",
 )
 @click.option(
+    "--html",
+    "html_path",
+    type=click.Path(),
+    default=None,
+    help="Write a page: each differing frame's baseline, output and amplified difference "
+    "side by side, largest first, with its vertex table.",
+)
+@click.option(
     "--update",
     is_flag=True,
     help="Replace the baseline by the output (file by file, atomically) and list what "
@@ -83,7 +91,17 @@ def _non_negative(ctx, param, value):
 )
 @click.pass_context
 def command(
-    ctx, baseline_dir, output_dir, tol, rtol, tol_rms, diff_dir, report_path, junit_path, update
+    ctx,
+    baseline_dir,
+    output_dir,
+    tol,
+    rtol,
+    tol_rms,
+    diff_dir,
+    report_path,
+    junit_path,
+    html_path,
+    update,
 ):
     """Compare the output tree OUTPUT_DIR with the baseline tree BASELINE_DIR.
 
@@ -95,7 +113,15 @@ def command(
     if update:
         given = [
             "--" + name.replace("_path", "").replace("_", "-")
-            for name in ("tol", "rtol", "tol_rms", "diff_dir", "report_path", "junit_path")
+            for name in (
+                "tol",
+                "rtol",
+                "tol_rms",
+                "diff_dir",
+                "report_path",
+                "junit_path",
+                "html_path",
+            )
             if ctx.get_parameter_source(name) is not ParameterSource.DEFAULT
         ]
         if given:
@@ -104,7 +130,11 @@ def command(
         return
 
     base, out = tree.check_dirs(baseline_dir, output_dir)
-    for option, path in (("--report", report_path), ("--junit", junit_path)):
+    for option, path in (
+        ("--report", report_path),
+        ("--junit", junit_path),
+        ("--html", html_path),
+    ):
         if path is not None:
             reports.check_target(option, path, {"BASELINE_DIR": base, "OUTPUT_DIR": out})
     tolerance = compare.Tolerance(tol=tol, rtol=rtol, tol_rms=tol_rms)
@@ -113,7 +143,9 @@ def command(
         reports.write_json_report(report_path, report)
     if junit_path:
         reports.write_junit_report(junit_path, report)
-    _print_report(report, report_path=report_path, junit_path=junit_path)
+    if html_path:
+        reports.write_html_report(html_path, report)
+    _print_report(report, report_path=report_path, junit_path=junit_path, html_path=html_path)
     if not report.ok:
         # `cli.main` runs click with standalone_mode=False, where click turns
         # `ctx.exit(1)` into a return value that `main` ignores; SystemExit
@@ -121,7 +153,7 @@ def command(
         sys.exit(1)
 
 
-def _print_report(report: reports.CheckReport, *, report_path, junit_path) -> None:
+def _print_report(report: reports.CheckReport, *, report_path, junit_path, html_path=None) -> None:
     groups = report.groups()
     rows = [("folder", "files", "differ", "worst")]
     for g in groups:
@@ -137,12 +169,12 @@ def _print_report(report: reports.CheckReport, *, report_path, junit_path) -> No
             f"{name:<{widths[0]}}  {files:>{widths[1]}}  {differ:>{widths[2]}}  {worst}".rstrip()
         )
 
-    lines = []
+    lines = list(report.notes())
     one_sided = {g.name: g for g in groups if g.only_in}
     for g in one_sided.values():
         lines.append(f"{g.name}/: method folder only in the {g.only_in} ({g.files} files)")
     for r in report.failures:
-        if r.group in one_sided:
+        if r.group in one_sided or r.cause == "view":
             continue
         line = f"{r.path}: {r.message}"
         if r.diff_image:
@@ -158,7 +190,7 @@ def _print_report(report: reports.CheckReport, *, report_path, junit_path) -> No
             click.echo(f"  ... and {more} more{where}")
     if report.diff_dir:
         click.echo(f"diff images: {report.diff_dir}")
-    for label, path in (("report", report_path), ("junit", junit_path)):
+    for label, path in (("report", report_path), ("junit", junit_path), ("html", html_path)):
         if path:
             click.echo(f"{label}: {path}")
 

@@ -60,12 +60,13 @@ def quantize(points: np.ndarray, box) -> tuple[str, list, list]:
 def embed(data: dict) -> str:
     """JSON safe inside a ``<script>`` element (no ``</`` can end it early)."""
     text = json.dumps(data, separators=(",", ":"), allow_nan=False, sort_keys=True)
-    return text.replace("</", "<\\/").replace("<!--", "<\\!--")
+    return text.replace("</", "<\\/").replace("<!--", "\\u003c!--")
 
 
-def page(title: str, data: dict, script: str) -> bytes:
+def page(title: str, data: dict, script: str, *, body: str = "") -> bytes:
     """One self-contained HTML page: ``data`` embedded, ``script`` (an asset
-    name) and the shared style inlined."""
+    name) and the shared style inlined; ``body``, HTML already escaped, in
+    the page's ``#app`` (else the script draws it)."""
     from xml.sax.saxutils import escape
 
     return (
@@ -74,9 +75,13 @@ def page(title: str, data: dict, script: str) -> bytes:
         '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
         f"<title>{escape(title)}</title>\n"
         f"<style>\n{asset('page.css')}</style>\n</head>\n<body>\n"
-        '<div id="app"><p class="noscript">This page draws with JavaScript; '
-        "open it in a browser with scripts allowed.</p></div>\n"
-        f'<script type="application/json" id="ccm-data">{embed(data)}</script>\n'
+        + (
+            f'<div id="app">{body}</div>\n'
+            if body
+            else '<div id="app"><p class="noscript">This page draws with JavaScript; '
+            "open it in a browser with scripts allowed.</p></div>\n"
+        )
+        + f'<script type="application/json" id="ccm-data">{embed(data)}</script>\n'
         f"<script>\n{asset(script)}</script>\n</body>\n</html>\n"
     ).encode()
 
