@@ -1,6 +1,9 @@
 """Progress on the command line, for `run.Report` callbacks: a bar on a
 terminal; elsewhere (a CI log, a pipe) a plain line now and then, so a long
-run is not silent, and nothing at all for a run shorter than `PLAIN_SECONDS`."""
+run is not silent, and nothing at all for a run shorter than `PLAIN_SECONDS`.
+A stage that starts once a run has gone on that long says so in a line of its
+own (``ccm: drawing metrics / GIF / page``), so the seconds after ``writing``
+reached its last frame are not silent either."""
 
 from __future__ import annotations
 
@@ -26,6 +29,7 @@ class Progress:
 
     def __init__(self, *, quiet: bool = False):
         self.quiet = quiet
+        self.started = time.monotonic()
 
     def warn(self, message: str) -> None:
         click.echo(f"ccm: warning: {message}", err=True)
@@ -38,6 +42,8 @@ class Progress:
             with click.progressbar(length=total, label=label, file=sys.stderr) as bar:
                 yield bar
         else:
+            if time.monotonic() - self.started >= PLAIN_SECONDS:
+                click.echo(f"ccm: {label} ...", err=True)
             yield _Plain(label, total, PLAIN_SECONDS)
 
 

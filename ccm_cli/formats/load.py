@@ -309,20 +309,32 @@ def _validate(model: type[BaseModel], data: dict) -> tuple[Any, list[Problem]]:
 # The API.
 
 
-def _errors(problems: list[Problem], error: type[InputError], file: str) -> list:
-    return [error(message, file=file, path=json_path(loc)) for loc, message in problems]
+class Problems(list):
+    """The problems found in a file, and ``skipped``: which deeper checks a
+    problem kept from running (empty when every check ran), for `ccm validate`."""
+
+    skipped: str = ""
+
+
+def _errors(
+    problems: list[Problem], error: type[InputError], file: str, skipped: str = ""
+) -> Problems:
+    found = Problems(error(message, file=file, path=json_path(loc)) for loc, message in problems)
+    found.skipped = skipped if found else ""
+    return found
 
 
 def _check(data: Any, model, fmt: str, semantics, error, file: str):
-    """All three passes over parsed data: ``(model or None, errors)``."""
+    """All three passes over parsed data: ``(model or None, errors)``; the
+    errors' ``skipped`` says which passes a problem kept from running."""
     problems = _header(data, fmt)
     if problems:
-        return None, _errors(problems, error, file)
+        return None, _errors(problems, error, file, "every check of the fields")
     # Counts before the models are built: a file of ten million vertices is
     # refused before pydantic spends minutes and gigabytes on it.
     problems = _limit_problems(data, fmt)
     if problems:
-        return None, _errors(problems, error, file)
+        return None, _errors(problems, error, file, "every check of the fields")
     # One quick walk tells whether the exact walks for duplicate keys and
     # magnitudes can find anything; on a large valid rig they cannot.
     peak = _scan(data)
@@ -334,7 +346,9 @@ def _check(data: Any, model, fmt: str, semantics, error, file: str):
             problems += _magnitude_problems(data)
     if value is not None and not problems:
         problems += semantics(value)
-    return (None if problems else value), _errors(problems, error, file)
+        return (None if problems else value), _errors(problems, error, file)
+    across = "the checks across fields (names, weights, samples, key times)"
+    return None, _errors(problems, error, file, across)
 
 
 def _rig(data: Any, file: str) -> tuple[Rig | None, list[RigError]]:
