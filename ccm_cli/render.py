@@ -141,9 +141,10 @@ def shade(colour: str, k: int) -> str:
 
 def markers_fit(rest: np.ndarray, parts: Sequence[PartLayout], scale: float, style: Style) -> bool:
     """Whether free and rigid vertex markers can be told apart at ``scale``
-    pixels per rig unit: the median outline edge, in pixels, at least a
-    marker's diameter. On a dense mesh (a 20,000-vertex import) circles on
-    every vertex would hide the outline they mark."""
+    pixels per rig unit: the median outline edge, in pixels, at least half a
+    marker's diameter (neighbours may touch, not pile up). On a dense mesh (a
+    20,000-vertex import) circles on every vertex would hide the outline they
+    mark."""
     lengths = []
     for part in parts:
         ring = np.asarray(rest[part.outline], dtype=np.float64)
@@ -151,7 +152,7 @@ def markers_fit(rest: np.ndarray, parts: Sequence[PartLayout], scale: float, sty
             lengths.append(np.hypot(*(np.roll(ring, -1, axis=0) - ring).T))
     if not lengths:
         return True
-    return float(np.median(np.concatenate(lengths))) * scale >= style.free_diameter
+    return float(np.median(np.concatenate(lengths))) * scale >= 0.5 * style.free_diameter
 
 
 def view_box(

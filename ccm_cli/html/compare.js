@@ -139,7 +139,7 @@
     L.sort((a, b) => a - b);
     return L.length ? L[Math.floor(L.length / 2)] : 1;
   }
-  const denseAtPanel = F > 0 && medianEdge() * scale < 6;
+  const denseAtPanel = F > 0 && medianEdge() * scale < 3;
 
   let panels = [];
   function buildPanels() {
