@@ -382,14 +382,24 @@ def legend_strip(width: int, height: int, style: Style, markers: str, insets: bo
             label = fig.text((x + 18 * px) / width, y, text, va="center", ha="left", **font)
             canvas.draw()
             box = label.get_window_extent()
+            if box.x1 > width:  # a narrow frame: the legend holds what fits
+                label.remove()
+                fig.artists[-1].remove()
+                x = width
+                break
             x = box.x1 + 14 * px
         notes = []
         if markers == "cluster":
             notes.append("free and rigid markers left out: outline too dense")
         if insets:
             notes.append(f"insets: each cluster's joint at {INSET_ZOOM:g}x")
-        if notes:
-            fig.text((x + 4 * px) / width, 0.5, "; ".join(notes), va="center", ha="left", **font)
+        if notes and x < width:
+            note = fig.text(
+                (x + 4 * px) / width, 0.5, "; ".join(notes), va="center", ha="left", **font
+            )
+            canvas.draw()
+            if note.get_window_extent().x1 > width:
+                note.remove()
         canvas.draw()
         return np.array(canvas.buffer_rgba())
 
