@@ -111,7 +111,7 @@ class _Bones:
 #: How much an inset around a control cluster magnifies its panel.
 INSET_ZOOM = 3.5
 #: Insets per row under a panel, at most.
-INSET_COLUMNS = 4
+INSET_COLUMNS = 2
 
 
 def compare_renderer(

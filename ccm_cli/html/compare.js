@@ -232,7 +232,9 @@
       const a = p.start + i, b = p.start + ((i + 1) % p.outline);
       const da = Math.hypot(px(m, f, a) - px(ref, f, a), py(m, f, a) - py(ref, f, a));
       const db = Math.hypot(px(m, f, b) - px(ref, f, b), py(m, f, b) - py(ref, f, b));
-      g.strokeStyle = ramp(top > 0 ? (da + db) / 2 / top : 0);
+      const t = top > 0 ? (da + db) / 2 / top : 0;
+      if (t < 0.02) continue; // unmoved: the outline stays as drawn
+      g.strokeStyle = ramp(t);
       g.beginPath(); g.moveTo(map.X(px(m, f, a)), map.Y(py(m, f, a))); g.lineTo(map.X(px(m, f, b)), map.Y(py(m, f, b))); g.stroke();
     }
     for (let v = 0; v < N; v++) {
