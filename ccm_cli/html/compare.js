@@ -139,7 +139,9 @@
     L.sort((a, b) => a - b);
     return L.length ? L[Math.floor(L.length / 2)] : 1;
   }
-  const denseAtPanel = F > 0 && medianEdge() * scale < 3;
+  const edge = F > 0 ? medianEdge() : 1;
+  const denseAtPanel = F > 0 && edge * scale < 3;
+  const denseAtCloseup = F > 0 && edge * 4 * scale < 3;
 
   let panels = [];
   function buildPanels() {
@@ -304,7 +306,7 @@
       x /= M * vs.length; y /= M * vs.length;
       cu.map = mapping(cu.w, cu.h, 4 * scale, x, y);
       clear(cu);
-      drawOverlay(cu.g, cu.map, f, false, true);
+      drawOverlay(cu.g, cu.map, f, denseAtCloseup, true);
       cu.drawn = D.frames[f];
     }
     const frame = D.frames[f];
@@ -326,7 +328,7 @@
     });
     const items = [["\u25a0", STYLE.cluster, "cluster vertex (sampled)"], ["\u25cb", STYLE.free, "free vertex (on the spline)"], ["\u2022", STYLE.rigid, "rigid vertex (one bone)"], ["\u2014", STYLE.bone, "bone"]];
     for (const [glyph, colour, text] of items) {
-      if (denseAtPanel && text.startsWith("free")) continue;
+      if (denseAtPanel && (text.startsWith("free") || text.startsWith("rigid"))) continue;
       const it = el("span", { class: "item" }, legend);
       const s = el("span", {}, it, glyph); s.style.color = colour; s.style.fontWeight = "bold";
       it.appendChild(document.createTextNode(text));
