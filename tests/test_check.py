@@ -191,9 +191,14 @@ def test_changed_png_fails_naming_frame_and_writes_diff(trees, run, tmp_path):
     assert "compare/frame_00002.png: RMS" in stdout and "60 changed pixels" in stdout
     diff = tmp_path / "out-check-diff" / "compare" / "frame_00002-diff.png"
     assert diff.is_file() and f"diff images: {tmp_path / 'out-check-diff'}" in stdout
+    # Baseline, output and the amplified difference side by side, 4 px apart:
+    # the changed pixels in magenta on the faded baseline.
     diff_pixels = np.asarray(Image.open(diff))
-    assert diff_pixels.shape == (40, 60, 3) and diff_pixels[30:36, 40:50].any()
-    assert not diff_pixels[:30].any()
+    assert diff_pixels.shape == (40, 3 * 60 + 8, 3)
+    third = diff_pixels[:, 2 * 64 :]
+    assert (third[30:36, 40:50] == (230, 0, 160)).all()
+    assert (third[:30] != (230, 0, 160)).any(axis=-1).all()
+    assert np.array_equal(diff_pixels[:, 64:124], img)
     # Fixed: the stale diff image goes, and no diff folder content is left.
     save_png(out / "compare" / "frame_00002.png", image(2))
     assert run("check", base, out)[0] == 0

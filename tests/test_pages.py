@@ -234,7 +234,7 @@ def test_check_report_in_a_browser(checked, tmp_path):
 
 
 def test_check_page_amplifies_a_one_pixel_change():
-    from ccm_cli.html.check import amplified
+    from ccm_cli.check.compare import amplified
 
     a = np.full((8, 8, 3), 255, dtype=np.uint8)
     b = a.copy()

@@ -39,8 +39,12 @@ ABS = "abs"  # absolute difference of one number (SVG geometry, metrics cells)
 SVG_GEOMETRY = frozenset(
     "d points x y x1 y1 x2 y2 cx cy r rx ry width height transform viewBox".split()
 )
-#: matplotlib's `save_diff_image` scales differences by this to make them visible.
-DIFF_GAIN = 10
+#: Changed pixels of a diff image are drawn at least this strong, so one pixel shows.
+MIN_STRENGTH = 0.4
+#: The colour of changed pixels in a diff image.
+DIFF_COLOUR = (230, 0, 160)
+#: Grey pixels between the three pictures of a diff image.
+DIFF_GAP = 4
 
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 _SEPARATORS = re.compile(r"[\s,]+")
@@ -243,9 +247,6 @@ def compare_png(baseline: bytes, output: bytes, tolerance: Tolerance) -> Compari
     delta = img_o.astype(np.int16) - img_b.astype(np.int16)
     changed = np.any(delta != 0, axis=2)
     ys, xs = np.nonzero(changed)
-    diff = np.clip(np.abs(delta) * DIFF_GAIN, 0, 255).astype(np.uint8)
-    if diff.shape[2] == 4:
-        diff[..., 3] = 255
     return Comparison(
         False,
         worst=rms,
@@ -253,8 +254,36 @@ def compare_png(baseline: bytes, output: bytes, tolerance: Tolerance) -> Compari
         message=f"RMS {_fmt(rms)} over {int(changed.sum())} changed pixels in"
         f" x {xs.min()}..{xs.max()}, y {ys.min()}..{ys.max()}",
         location={"box": [int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())]},
-        diff_image=diff,
+        diff_image=side_by_side(img_b, img_o),
     )
+
+
+def amplified(baseline: np.ndarray, output: np.ndarray) -> tuple[np.ndarray, float]:
+    """The difference of two ``(h, w, c)`` uint8 images, to be seen:
+    ``(h, w, 3)`` uint8, the baseline faded to light grey and every changed
+    pixel blended toward `DIFF_COLOUR` by its change over the largest change
+    (at least `MIN_STRENGTH`, so a single pixel shows). Returns the image and
+    the gain (255 / the largest change of a channel)."""
+    b = baseline[..., :3].astype(np.float64)
+    o = output[..., :3].astype(np.float64)
+    delta = np.abs(o - b).max(axis=2)
+    top = float(delta.max())
+    grey = b.mean(axis=2, keepdims=True)
+    faded = np.repeat(215.0 + grey * (40.0 / 255.0), 3, axis=2)
+    if top == 0:
+        return faded.astype(np.uint8), 1.0
+    t = np.where(delta > 0, MIN_STRENGTH + (1 - MIN_STRENGTH) * delta / top, 0.0)[..., None]
+    image = faded * (1 - t) + np.array(DIFF_COLOUR, dtype=np.float64) * t
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8), 255.0 / top
+
+
+def side_by_side(baseline: np.ndarray, output: np.ndarray) -> np.ndarray:
+    """The diff image of a failing PNG: baseline, output and their `amplified`
+    difference side by side, ``(h, 3 w + 2 gap, 3)`` uint8."""
+    h = baseline.shape[0]
+    gap = np.full((h, DIFF_GAP, 3), 0xBB, dtype=np.uint8)
+    rgb = [np.ascontiguousarray(img[..., :3]) for img in (baseline, output)]
+    return np.concatenate([rgb[0], gap, rgb[1], gap, amplified(baseline, output)[0]], axis=1)
 
 
 def load_image_pair(baseline: bytes, output: bytes) -> tuple[np.ndarray, np.ndarray]:

@@ -60,7 +60,8 @@ def command(rig, anim, methods, overlay, gif, merge, **given):
     run = comparison.compare(rig, anim, methods, options, outputs=outputs, report=progress(given))
     click.echo(comparison.summary_table(run.extras.summaries))
     where = (
-        f"; open {run.out}/index.html to see them frame by frame"
+        f"; open {run.out}/index.html to see them frame by frame, overlaid or side by "
+        "side (--overlay overlays the PNG frames too)"
         if run.extras.collector is not None
         else " (a shard: compare --merge writes index.html, metrics.png and the GIF)"
     )

@@ -16,6 +16,7 @@ from xml.sax.saxutils import escape
 import numpy as np
 
 from ccm_cli import html
+from ccm_cli.check.compare import amplified
 
 #: Differing frames shown with pictures, largest first; the rest are listed.
 MAX_FIGURES = 60
@@ -23,32 +24,11 @@ MAX_FIGURES = 60
 MAX_ROWS = 12
 #: Identical files listed by name (the rest counted).
 MAX_IDENTICAL = 2000
-#: Changed pixels are drawn at least this strong, so one pixel shows.
-MIN_STRENGTH = 0.4
-DIFF_COLOUR = np.array([230, 0, 160], dtype=np.float64)
 _FRAME = re.compile(r"frame_(\d+)\.(png|svg|csv)$")
 
 
 def _uri(mime: str, data: bytes) -> str:
     return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
-
-
-def amplified(baseline: np.ndarray, output: np.ndarray) -> tuple[np.ndarray, float]:
-    """The difference of two ``(h, w, c)`` uint8 images as ``(h, w, 3)``
-    uint8: the baseline faded to light grey, every changed pixel blended
-    toward magenta by its change over the largest (at least `MIN_STRENGTH`).
-    Returns the image and the gain (255 / the largest change)."""
-    b = baseline[..., :3].astype(np.float64)
-    o = output[..., :3].astype(np.float64)
-    delta = np.abs(o - b).max(axis=2)
-    top = float(delta.max())
-    grey = b.mean(axis=2, keepdims=True)
-    faded = np.repeat(215.0 + grey * (40.0 / 255.0), 3, axis=2)
-    if top == 0:
-        return faded.astype(np.uint8), 1.0
-    t = np.where(delta > 0, MIN_STRENGTH + (1 - MIN_STRENGTH) * delta / top, 0.0)[..., None]
-    image = faded * (1 - t) + DIFF_COLOUR * t
-    return np.clip(np.rint(image), 0, 255).astype(np.uint8), 255.0 / top
 
 
 def _vertex_rows(base_csv: bytes, out_csv: bytes):
