@@ -359,8 +359,9 @@ class Run:
         self.width = frame_width(job.count)
         self.drawn = extras is not None or any(frameformats.FORMATS[f].drawn for f in self.formats)
         self.framed = tuple(f for f in self.formats if frameformats.FORMATS[f].per_frame)
-        panels = extras is not None and getattr(extras, "panels", True)
-        names = [s.label for s in job.specs] + ([PANEL_FOLDER] if panels else [])
+        #: whether the run draws compare frames (``OUT/compare/``)
+        self.panelled = extras is not None and getattr(extras, "panels", True)
+        names = [s.label for s in job.specs] + ([PANEL_FOLDER] if self.panelled else [])
         check_outputs_apart(self.out, names, [job.rig_path, job.anim_path])
         self.jobs = self._jobs()
         self.lock = files.FolderLock(self.out)
@@ -408,11 +409,7 @@ class Run:
         makes it)."""
         with self.lock:
             self.views = self._check()
-            if self.views is not None:
-                self.manifest.views = {
-                    spec.label: [float(v) for v in view]
-                    for spec, view in zip(self.job.specs, self.views, strict=True)
-                }
+            self.record_views(self.views)
             panels = self.extras.start(self) if self.extras is not None else None
             self.files = self._write(panels)
             if self.extras is not None:
@@ -487,6 +484,16 @@ class Run:
             raise
         return outputs
 
+    def record_views(self, views) -> None:
+        """Note each method's view box in the manifest (``ccm check`` tells a
+        moved view box from moved vertices by it); None: nothing is drawn."""
+        self.views = views
+        if views is not None:
+            self.manifest.views = {
+                spec.label: [float(v) for v in view]
+                for spec, view in zip(self.job.specs, views, strict=True)
+            }
+
     def begin(self, folders) -> None:
         """Make ``folders``; under ``--resume`` remove the temporary files an
         interrupted run left in them and in OUT (this run's own npy
@@ -509,7 +516,7 @@ class Run:
         method's folder (where it has per-frame formats), then the compare
         frames."""
         places = [(folder, self.framed) for folder in self.folders] if self.framed else []
-        if self.extras is not None:
+        if self.panelled:
             places.append((self.out / PANEL_FOLDER, ("png",)))
         return places
 

@@ -516,6 +516,7 @@ class Batch:
             run.manifest.remove(run.replaced)
         run.begin(job.folders())
         job.views = runs.view_boxes(job.lo, job.hi) if run.drawn else None
+        run.record_views(job.views)
         if "npy" in run.formats:
             start, stop = run.frames
             n = run.job.rig.n

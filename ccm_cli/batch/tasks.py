@@ -291,6 +291,11 @@ def _finish(task: Task, job) -> Result:
     if extras is not None:
         run.views = task.views
         extras.start(run)
+        if extras.collector is not None:
+            # The page holds the frames' vertices: evaluated again here, the
+            # same bits as the write tasks' (`pipeline`).
+            for chunk, keep, positions in job.evaluator.run(*run.frames):
+                extras.collector.feed(chunk, keep, positions)
         for frames, results in task.metrics:
             extras.frames += frames
             for mine, theirs in zip(extras.results, results, strict=True):
