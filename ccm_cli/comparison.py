@@ -315,10 +315,11 @@ def merge(rig_path, anim_path, methods: str, options, *, outputs=None, report=No
             written.append(write_gif(out, frames, width, job.evaluator.animator.fps))
         known, listed = {}, []
         for (start, stop), data in shards:
-            for rel, digest in data["files"].items():
+            reusable = whole.known(data)
+            for rel in data["files"]:
                 if rel != metrics_name((start, stop), width) and not _npy_piece(rel):
                     listed.append(out / rel)
-                    known[out / rel] = digest
+                    known[out / rel] = reusable.get(rel)
         if "npy" in formats:
             written += _join_npy(out, specs, shards, job)
         whole.finish(listed + written, known)

@@ -253,11 +253,16 @@ def is_regular(path) -> bool:
 
 
 def sha256(path) -> str:
-    """The sha256 of the regular file ``path``, read in blocks (a FIFO or
-    device is an `OutputError`: ccm hashes only files it wrote or kept)."""
+    """The sha256 of the regular file ``path`` (see `digest`)."""
     import hashlib
 
-    digest = hashlib.sha256()
+    return digest(path, hashlib.sha256())
+
+
+def digest(path, hasher) -> str:
+    """The hex digest of the regular file ``path`` by ``hasher`` (a fresh
+    hashlib-like object), read in blocks (a FIFO or device is an
+    `OutputError`: ccm hashes only files it wrote or kept)."""
     try:
         fd = os.open(path, os.O_RDONLY | _NONBLOCK | _NOFOLLOW | _CLOEXEC)
     except OSError as exc:
@@ -271,10 +276,10 @@ def sha256(path) -> str:
         os.set_blocking(fd, True)
         with os.fdopen(fd, "rb", closefd=False) as fh:
             for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
+                hasher.update(block)
     finally:
         os.close(fd)
-    return digest.hexdigest()
+    return hasher.hexdigest()
 
 
 class FolderLock:

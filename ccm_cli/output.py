@@ -3,9 +3,7 @@ through `files` (a temporary name, then a rename)."""
 
 from __future__ import annotations
 
-import hashlib
 import io
-import mmap
 import os
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -51,62 +49,71 @@ class CsvWriter:
         return (self.template % tuple((vertices + 0.0).ravel().tolist())).encode()
 
 
-#: Bytes of written npy frames after which their pages are handed back to the OS.
-NPY_RELEASE_BYTES = 64 << 20
-
-#: Chunks handed to the hashing thread and not yet hashed, at most.
+#: Chunks handed to the writing thread and not yet written, at most.
 NPY_PENDING = 2
 
 
 class NpyWriter:
-    """``vertices.npy`` written through a memory-mapped temporary file and
-    renamed into place when complete, with its sha256 computed on the way.
+    """``vertices.npy`` written under a temporary name and renamed into place
+    when complete, with its digest (the manifest's, `manifest.digest_name`)
+    computed on the way.
 
-    The file's size is reserved when it is created, so a full disk is a clean
-    error up front rather than a fault in the middle of the run. Frames are
-    copied into the map by the caller's thread; a second thread hashes them and
-    hands their pages back to the OS every `NPY_RELEASE_BYTES` (otherwise every
-    page of the output stays resident and the memory grows with the animation:
-    1.7 GB for 5,000 frames of 20,000 vertices). Hashing as the frames are
-    written overlaps the hash with the evaluation of the next chunk and spares
-    reading the file back for the manifest.
+    The caller's thread makes each chunk's bytes (``+ 0.0``, so -0.0 is
+    written as 0.0); one thread hashes them and another writes them with
+    ``pwrite``, while the next chunk is evaluated (BLAKE3, sha256 and the
+    write all let go of the GIL). Two threads, not one: on tmpfs, writing
+    320 MB (allocating its pages) takes 230-350 ms and BLAKE3 170-230 here,
+    together more than the engine's LBS pass. Plain writes cost less than the memory map
+    this replaced: no page faults for the copy, no pages of the output
+    resident in the process (memory stays flat in the animation's length), and
+    no zero-filled reservation (``posix_fallocate`` of 320 MB took 0.26 s on
+    tmpfs). A full disk is an `OutputError` at the write that meets it, and the
+    temporary is removed.
+
+    Parameters
+    ----------
+    path : Path, the file to write
+    frames, n : the array's shape is (frames, n, 2), float64
+    digest : str or None, the digest's name (`manifest.DIGESTS`); None: the
+        manifest's default
     """
 
-    def __init__(self, path: Path, frames: int, n: int):
+    def __init__(self, path: Path, frames: int, n: int, *, digest: str | None = None):
+        from ccm_cli import manifest
+
         self.path = Path(path)
         self.frames = frames
-        self.sha256 = None
-        self._released = 0
+        self.digest = digest or manifest.digest_name()
+        #: the file's hex digest by `digest`, once closed (None if written out of order)
+        self.hexdigest = None
         self._next = 0
         self._pending = deque()
-        self._thread = None
-        self.array = None
-        self._file = AtomicFile(self.path, readable=True)
+        self._threads = None
+        self._buffers = [None] * (NPY_PENDING + 1)
+        self._turn = 0
+        self._file = AtomicFile(self.path)
         self.tmp = self._file.tmp
+        self._frame_bytes = n * 2 * np.dtype(np.float64).itemsize
         try:
             header = io.BytesIO()
-            dtype = np.dtype(np.float64)
-            shape = (frames, n, 2)
             fields = {
-                "descr": np.lib.format.dtype_to_descr(dtype),
+                "descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
                 "fortran_order": False,
-                "shape": shape,
+                "shape": (frames, n, 2),
             }
             try:
                 np.lib.format.write_array_header_1_0(header, fields)
             except ValueError:  # a header too long for version 1.0
                 header = io.BytesIO()
                 np.lib.format.write_array_header_2_0(header, fields)
-            head = header.getvalue()
+            self._head = header.getvalue()
             fh = self._file.fh
-            fh.write(head)
+            fh.write(self._head)
             fh.flush()
-            size = len(head) + frames * n * 2 * dtype.itemsize
-            os.ftruncate(fh.fileno(), size)
-            if hasattr(os, "posix_fallocate"):
-                os.posix_fallocate(fh.fileno(), 0, size)
-            self.array = np.memmap(fh, dtype=dtype, mode="r+", offset=len(head), shape=shape)
-            self._digest = hashlib.sha256(head)
+            os.ftruncate(fh.fileno(), len(self._head) + frames * self._frame_bytes)
+            self._fd = fh.fileno()
+            self._hasher = manifest.hasher(self.digest)
+            self._hasher.update(self._head)
         except OSError as exc:
             self.abort()
             raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(path)) from exc
@@ -114,65 +121,71 @@ class NpyWriter:
     def write(self, index: int, positions: np.ndarray) -> None:
         """Frames ``index, index + 1, ...`` of the file. Written in order, they
         are hashed as they come; out of order, the file is hashed at the end."""
-        target = self.array[index : index + len(positions)]
-        np.add(positions, 0.0, out=target)  # + 0.0 turns -0.0 into 0.0
+        if index < 0 or index + len(positions) > self.frames:
+            raise ValueError(f"frames {index} to {index + len(positions)} of {self.frames}")
         if index != self._next:
-            self._digest = None
+            self._hasher = None
         self._next = index + len(positions)
-        if self._thread is None:
-            self._thread = ThreadPoolExecutor(1, thread_name_prefix="ccm-npy")
+        if self._threads is None:
+            self._threads = [ThreadPoolExecutor(1, thread_name_prefix="ccm-npy") for _ in "hw"]
         while len(self._pending) >= NPY_PENDING:
-            self._pending.popleft().result()
-        self._pending.append(self._thread.submit(self._hash_and_release, target, self._next))
+            self._result(self._pending.popleft())
+        # A ring of NPY_PENDING + 1 buffers, none of them in the thread's hands
+        # now: fresh 10 MB arrays would fault in their pages at every chunk.
+        self._turn = (self._turn + 1) % (NPY_PENDING + 1)
+        buffer = self._buffers[self._turn]
+        if buffer is None or buffer.size < positions.size:
+            buffer = self._buffers[self._turn] = np.empty(positions.size)
+        data = buffer[: positions.size].reshape(positions.shape)
+        np.add(positions, 0.0, out=data)  # -0.0 becomes 0.0
+        offset = len(self._head) + index * self._frame_bytes
+        view = memoryview(data).cast("B")
+        hashing, writing = self._threads
+        jobs = [writing.submit(self._write_at, view, offset)]
+        if self._hasher is not None:
+            jobs.append(hashing.submit(self._hasher.update, view))
+        self._pending.append(jobs)
 
-    def _hash_and_release(self, frames: np.ndarray, frames_done: int) -> None:
-        if self._digest is not None:
-            self._digest.update(frames)  # hashlib lets go of the GIL for large buffers
-        self._release(frames_done)
+    def _write_at(self, view: memoryview, offset: int) -> None:
+        while len(view):
+            done = os.pwrite(self._fd, view, offset)
+            view, offset = view[done:], offset + done
 
-    def _release(self, frames_done: int) -> None:
-        mm = getattr(self.array, "_mmap", None)  # numpy keeps the mmap object here
-        if mm is None or not hasattr(mm, "madvise") or not hasattr(mmap, "MADV_DONTNEED"):
-            return
-        # np.memmap maps from the allocation granule holding the data's offset.
-        offset = getattr(self.array, "offset", 0) % mmap.ALLOCATIONGRANULARITY
-        end = offset + frames_done * self.array.shape[1] * 2 * self.array.itemsize
-        end -= end % mmap.PAGESIZE
-        if end - self._released < NPY_RELEASE_BYTES:
-            return
-        # Dropping a shared file mapping's pages keeps their data: dirty pages
-        # stay in the page cache and reach the file as usual.
-        mm.madvise(mmap.MADV_DONTNEED, self._released, end - self._released)
-        self._released = end
+    def _result(self, jobs) -> None:
+        try:
+            for job in jobs:
+                job.result()
+        except OSError as exc:
+            self.abort()
+            raise OutputError(f"cannot write: {exc.strerror or exc}", file=str(self.path)) from exc
 
     def drain(self) -> None:
-        """Wait for the hashing thread and stop it (before the process forks)."""
+        """Wait for the hashing and writing threads and stop them (before the
+        process forks)."""
         try:
             while self._pending:
-                self._pending.popleft().result()
+                self._result(self._pending.popleft())
         finally:
-            if self._thread is not None:
-                self._thread.shutdown(wait=True)
-                self._thread = None
+            self._stop()
 
     def close(self) -> None:
-        """Rename into place and set `sha256`.
-
-        The map is closed without msync: its dirty pages are in the page cache,
-        which every reader of the file sees, and reach the disk as usual (as
-        the bytes of `atomic_write` do). Syncing 320 MB here cost 0.2 s."""
+        """Rename into place and set `hexdigest`. No fsync: the pages are in
+        the page cache, which every reader of the file sees, and reach the
+        disk as usual (as the bytes of `atomic_write` do)."""
         self.drain()
-        self.array = None
         self._file.commit()
-        if self._digest is not None and self._next == self.frames:
-            self.sha256 = self._digest.hexdigest()
+        if self._hasher is not None and self._next == self.frames:
+            self.hexdigest = self._hasher.hexdigest()
 
     def abort(self) -> None:
-        for job in self._pending:
-            job.cancel()
-        if self._thread is not None:
-            self._thread.shutdown(wait=True)
-            self._thread = None
+        for jobs in self._pending:
+            for job in jobs:
+                job.cancel()
+        self._stop()
         self._pending.clear()
-        self.array = None
         self._file.abort()
+
+    def _stop(self) -> None:
+        for thread in self._threads or ():
+            thread.shutdown(wait=True)
+        self._threads = None

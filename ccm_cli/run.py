@@ -308,7 +308,7 @@ class Run:
             self.files = self._write(panels)
             if self.extras is not None:
                 self.files += self.extras.finish()
-            self.manifest.finish(self.files, {npy.path: npy.sha256 for npy in self.npys})
+            self.manifest.finish(self.files, {npy.path: npy.hexdigest for npy in self.npys})
         return self.files
 
     # -- pass one --------------------------------------------------------------------

@@ -12,6 +12,7 @@ import sys
 import time
 
 import pytest
+from blake3 import blake3
 from conftest import BEND_ANIM, ROOT, anim_for, strip_rig, write_json
 from golden import ccm
 
@@ -41,8 +42,9 @@ def test_manifest_lists_every_file_with_its_hash(inputs, tmp_path):
     assert manifest["complete"] is True
     written = sorted(k for k in tree(out) if k != "manifest.json")
     assert sorted(manifest["files"]) == written
+    assert manifest["digest"] == "blake3"
     for name, digest in manifest["files"].items():
-        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == digest
+        assert blake3((out / name).read_bytes()).hexdigest() == digest
     rig, anim = inputs
     assert manifest["run"]["inputs"]["rig"] == {
         "name": "rig.json",
@@ -127,3 +129,15 @@ def test_killed_run_resumes_to_the_full_result(inputs, tmp_path):
     assert resume.returncode == 0, resume.stderr
     subprocess.run(args + ["-o", str(fresh)], env=env, check=True, capture_output=True)
     assert tree(out) == tree(fresh)
+
+
+def test_manifest_digest_sha256_on_request(inputs, tmp_path, monkeypatch):
+    monkeypatch.setenv("CCM_DIGEST", "sha256")
+    out = tmp_path / "out"
+    assert deform(inputs, out, "--format", "csv,npy") == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["digest"] == "sha256"
+    for name, digest in manifest["files"].items():
+        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == digest
+    monkeypatch.setenv("CCM_DIGEST", "md5")
+    assert deform(inputs, tmp_path / "other", "--format", "csv") == 2

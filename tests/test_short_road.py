@@ -5,16 +5,19 @@ that draws nothing checks only the frames it writes, and `ccm validate
 from __future__ import annotations
 
 import copy
+import errno
 import hashlib
 import json
 
 import numpy as np
 import pytest
+from blake3 import blake3
 from conftest import BEND_ANIM, anim_for, strip_rig, write_json
 from golden import ccm
 
 from ccm_cli import output, pipeline
 from ccm_cli.cli import main
+from ccm_cli.errors import OutputError
 
 
 @pytest.fixture
@@ -106,7 +109,15 @@ def test_npy_writer_hashes_frames_written_in_order(tmp_path):
     writer.write(3, frames[3:])
     writer.close()
     data = (tmp_path / "vertices.npy").read_bytes()
-    assert writer.sha256 == hashlib.sha256(data).hexdigest()
+    assert writer.digest == "blake3"
+    assert writer.hexdigest == blake3(data).hexdigest()
+    # sha256 stays available.
+    writer = output.NpyWriter(tmp_path / "sha.npy", 7, 5, digest="sha256")
+    writer.write(0, frames[:3])
+    writer.write(3, frames[3:])
+    writer.close()
+    assert (tmp_path / "sha.npy").read_bytes() == data
+    assert writer.hexdigest == hashlib.sha256(data).hexdigest()
     loaded = np.load(tmp_path / "vertices.npy")
     np.testing.assert_array_equal(loaded, frames)
     assert not np.signbit(loaded[0, 0, 0])  # -0.0 is written as 0.0
@@ -117,19 +128,21 @@ def test_npy_writer_hashes_frames_written_in_order(tmp_path):
     writer.write(3, frames[3:])
     writer.write(0, frames[:3])
     writer.close()
-    assert writer.sha256 is None
+    assert writer.hexdigest is None
     assert (tmp_path / "other.npy").read_bytes() == data
 
 
-def test_npy_writer_releases_written_pages(tmp_path, monkeypatch):
-    monkeypatch.setattr(output, "NPY_RELEASE_BYTES", 4096)
-    frames = np.arange(64 * 300 * 2, dtype=float).reshape(64, 300, 2)
+def test_npy_writer_full_disk_is_an_output_error(tmp_path, monkeypatch):
+    def full(fd, data, offset):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(output.os, "pwrite", full)
     writer = output.NpyWriter(tmp_path / "vertices.npy", 64, 300)
-    for i in range(0, 64, 4):
-        writer.write(i, frames[i : i + 4])
-    writer.close()
-    assert writer._released > 0
-    np.testing.assert_array_equal(np.load(tmp_path / "vertices.npy"), frames)
+    with pytest.raises(OutputError, match="No space left"):
+        for i in range(0, 64, 4):
+            writer.write(i, np.zeros((4, 300, 2)))
+        writer.close()
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_manifest_takes_the_npy_hash_from_the_writer(inputs, tmp_path):
@@ -139,7 +152,8 @@ def test_manifest_takes_the_npy_hash_from_the_writer(inputs, tmp_path):
     manifest = json.loads((out / "manifest_00005-00030.json").read_text())
     digest = manifest["files"]["ccm/vertices_00005-00030.npy"]
     data = (out / "ccm" / "vertices_00005-00030.npy").read_bytes()
-    assert digest == hashlib.sha256(data).hexdigest()
+    assert manifest["digest"] == "blake3"
+    assert digest == blake3(data).hexdigest()
 
 
 def test_resume_keeps_its_own_npy(inputs, tmp_path):
