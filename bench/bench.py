@@ -74,6 +74,86 @@ def engine_rate(rig, animator, spec, repeats):
     return rig.n * animator.count / min(times[1:])
 
 
+class BlockSparseLBS:
+    """The plain-numpy yardstick for LBS (issue #19): vertices grouped in runs
+    that share one set of bones, each run multiplied only by those bones, one
+    GEMM per run, through the same evaluator (poses, world and skinning
+    matrices, chunks) as the engine's methods."""
+
+    name = "lbs-block-sparse"
+
+    def __init__(self, rig):
+        used = rig.weights > 0
+        homo = np.concatenate([rig.rest, np.ones((rig.n, 1))], axis=1)
+        change = np.nonzero((used[1:] != used[:-1]).any(axis=1))[0] + 1
+        cuts = [0, *change.tolist(), rig.n]
+        self.n = rig.n
+        self.runs = []
+        for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
+            bones = np.nonzero(used[lo])[0]
+            w = rig.weights[lo:hi, bones]
+            g = (w[:, :, None] * homo[lo:hi, None, :]).reshape(hi - lo, -1).T
+            self.runs.append((lo, hi, bones, np.ascontiguousarray(g)))
+
+    def check(self, chunk):
+        pass
+
+    def evaluate(self, chunk):
+        f = len(chunk)
+        rows = chunk.skin[:, :, :2, :].transpose(0, 2, 1, 3)  # (F, 2, B, 3)
+        out = np.empty((f, self.n, 2))
+        for lo, hi, bones, g in self.runs:
+            product = rows[:, :, bones].reshape(2 * f, -1) @ g
+            out[:, lo:hi] = product.reshape(f, 2, hi - lo).transpose(0, 2, 1)
+        return out
+
+
+def method_rate(rig, animator, method, repeats):
+    """`engine_rate` for a built method object."""
+    evaluator = pipeline.Evaluator(rig, animator, [method])
+    times = []
+    for _ in range(repeats + 1):
+        t = time.perf_counter()
+        for _chunk in evaluator.run():
+            pass
+        times.append(time.perf_counter() - t)
+    return rig.n * animator.count / min(times[1:])
+
+
+def interleaved_rates(rig, animator, methods, repeats):
+    """Vertex-frames/s of each built method, best of ``repeats`` passes taken
+    in turn (one pass of each, then again), after one untimed pass each."""
+    evaluators = [pipeline.Evaluator(rig, animator, [m]) for m in methods]
+    best = [np.inf] * len(methods)
+    for r in range(repeats + 1):
+        for i, evaluator in enumerate(evaluators):
+            t = time.perf_counter()
+            for _chunk in evaluator.run():
+                pass
+            if r:
+                best[i] = min(best[i], time.perf_counter() - t)
+    return [rig.n * animator.count / b for b in best]
+
+
+class Spinner:
+    """A CPU-bound process holding one core while the block runs."""
+
+    def __enter__(self):
+        self.proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        return self
+
+    def __exit__(self, *exc):
+        self.proc.kill()
+        self.proc.wait()
+
+
+def startup_seconds(repeats):
+    """Best wall seconds of ``ccm validate`` on the shipped cylinder sample."""
+    sample = HERE.parent / "samples" / "cylinder"
+    args = ["validate", sample / "rig.json", sample / "anim.json"]
+    return min(cli_time(args) for _ in range(repeats))
+
+
 def python_loop_rate(rig, animator, frames=3):
     """A straightforward per-vertex LBS loop, the yardstick the engine replaces."""
     from ccm_cli.methods import Chunk
@@ -251,7 +331,9 @@ def outside_rates(folder, files, n, frames, repeats, deform=True):
     --methods`` (every frame evaluated and checked, nothing written) and, with
     ``deform``, ``ccm deform --format npy`` (also written and hashed)."""
     rig, anim, one = files
-    out = folder / "outside"
+    # The npy runs write to tmpfs where there is one: the disk is not ccm's.
+    shm = Path("/dev/shm")
+    out = (shm if shm.is_dir() and os.access(shm, os.W_OK) else folder) / f"ccm-bench-{os.getpid()}"
     vf = n * (frames - 1)
     rows = []
     for spec in METHODS:
@@ -264,10 +346,13 @@ def outside_rates(folder, files, n, frames, repeats, deform=True):
                 ["deform", rig, a, "-o", out, "--method", spec, "--format", "npy"]
                 for a in (anim, one)
             ]
+            validate = long - short
             long, short = cli_seconds(commands, repeats, out)
+            shutil.rmtree(out, ignore_errors=True)
             row += outside_cells(vf, long, short)
+            row.append(f"{validate / (long - short):.2f}x" if long > short else "-")
         else:
-            row += ["-"] * 3
+            row += ["-"] * 4
         rows.append(row)
     return rows
 
@@ -280,6 +365,7 @@ OUTSIDE_HEADER = [
     "start-up s",
     "deform npy s",
     "M vf/s",
+    "npy / validate (>= 0.8x)",
 ]
 
 
@@ -358,6 +444,52 @@ def main(argv=None):
         f"numpy copy bound: {copy / 1e6:,.0f} M vertex-frames/s; "
         f"per-vertex Python loop (LBS): {loop / 1e6:.2f} M vertex-frames/s\n"
     )
+
+    # The targets of issue #19, each beside its baseline measured in this run.
+    n, bones, f = (5_000, 32, 200) if quick else (20_000, 32, 1000)
+    rig, animator = build(n, bones, f)
+    built = [pipeline.parse_spec(m).build(rig) for m in METHODS]
+    engine = interleaved_rates(rig, animator, [*built, BlockSparseLBS(rig)], repeats)
+    lbs_rate = engine[0]
+    print(
+        f"targets in process, strip rig, {n:,} vertices, {bones} bones, {f} frames "
+        f"(best of {repeats}, all interleaved):"
+    )
+    rows = [
+        [
+            "lbs vs block-sparse numpy LBS",
+            f"{engine[0] / 1e6:,.1f} / {engine[4] / 1e6:,.1f}",
+            f"{engine[0] / engine[4]:.2f}x",
+            ">= 1.0x (and >= 250 M vf/s)",
+        ]
+    ]
+    for i, (spec, goal) in enumerate(zip(METHODS[1:], ("0.8x", "0.5x", "0.5x"), strict=True)):
+        rows.append(
+            [
+                f"{spec} vs lbs",
+                f"{engine[i + 1] / 1e6:,.1f} / {lbs_rate / 1e6:,.1f}",
+                f"{engine[i + 1] / lbs_rate:.2f}x",
+                f">= {goal}",
+            ]
+        )
+    sweep_n, sweep_f = (5_000, 200) if quick else (20_000, 400)
+    for spec in METHODS:
+        per = []
+        for b in (8, 128):
+            rig_b, anim_b = build(sweep_n, b, sweep_f)
+            method = pipeline.parse_spec(spec).build(rig_b)
+            per.append(1e9 / method_rate(rig_b, anim_b, method, repeats))
+        rows.append(
+            [
+                f"{spec}: ns/vf at 128 bones vs 8",
+                f"{per[1]:.1f} / {per[0]:.1f}",
+                f"{per[1] / per[0]:.2f}x",
+                "<= 1.3x",
+            ]
+        )
+    start = startup_seconds(5)
+    rows.append(["start-up: ccm validate samples/cylinder", f"{start:.3f} s", "", "<= 0.25 s"])
+    table(rows, ["target", "measured / baseline (M vf/s)", "ratio", "goal"])
 
     rows = []
     rates = {}
@@ -489,6 +621,14 @@ def main(argv=None):
             ]
             one, many = (render_frames / t for t in best_interleaved(runs, writer_repeats))
             rows.append([fmt, f"{one:,.0f}", f"{many:,.0f}", f"{many / one:.2f}x"])
+        # The same for PNG with one core held busy by a spinning process.
+        with Spinner():
+            runs = [
+                partial(writer_seconds, strip[0], strip[1], "png", jobs, render_frames)
+                for jobs in (1, args.jobs)
+            ]
+            one, many = (render_frames / t for t in best_interleaved(runs, writer_repeats))
+        rows.append(["png, a core busy", f"{one:,.0f}", f"{many:,.0f}", f"{many / one:.2f}x"])
         print(
             f"frame writers in-process, strip rig, 1,000 vertices, 512 px, {render_frames} frames: "
             f"pass two alone, pool start included (best of {writer_repeats}, 1 and "

@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ccm_cli import formats, tol
+from ccm_cli import formats, tol, transforms
 from ccm_cli.errors import InputError
 from ccm_cli.keyframes import Channel, sample_channels
 from ccm_cli.methods import Chunk
@@ -31,6 +31,12 @@ MAX_CHUNK_FRAMES = 256
 #: in time (each frame's bits are its own), and its Python overhead per call
 #: dominates at small chunks, so poses are sampled for many chunks at once.
 POSE_BLOCK_FRAMES = 4096
+#: Most bone-frames whose world and skinning matrices are computed in one
+#: call (two arrays of 18 MiB). The world matrices are a loop over the bones
+#: (a child after its parent), one batched product per bone: per 32-frame
+#: chunk, a 128-bone chain cost 16 ns per vertex-frame in that loop's calls
+#: alone; per block of chunks, a fraction of that.
+MATRIX_BLOCK_BONE_FRAMES = 1 << 18
 
 
 # -- animation --------------------------------------------------------------
@@ -113,23 +119,29 @@ class Evaluator:
         return Skinning(self.rig.weights, self.rig.rest)
 
     def _poses(self, start: int, stop: int):
-        """Yield ``(frames, keep, poses)`` per aligned chunk, poses sampled in
-        blocks of whole chunks (`POSE_BLOCK_FRAMES`)."""
+        """Yield ``(frames, keep, poses, (world, skin))`` per aligned chunk,
+        poses sampled and matrices computed in blocks of whole chunks
+        (`POSE_BLOCK_FRAMES`, `MATRIX_BLOCK_BONE_FRAMES`)."""
         size = self.chunk_size
-        block = max(size, POSE_BLOCK_FRAMES - POSE_BLOCK_FRAMES % size)
+        most = min(POSE_BLOCK_FRAMES, MATRIX_BLOCK_BONE_FRAMES // max(self.rig.skeleton.n, 1))
+        block = max(size, most - most % size)
         first = start - start % size
         for lo in range(first, stop, block):
             hi = min(lo + block, stop - (stop - first) % -size, self.count)
             poses = self.animator.poses(np.arange(lo, hi))
+            world = self.rig.skeleton.world_last(poses).transpose(1, 2, 0, 3)  # (3, 3, B, F)
+            skin = transforms.matmul_last(world, self.rig.bind_inv.transpose(1, 2, 0)[..., None])
+            world, skin = (np.ascontiguousarray(m.transpose(3, 2, 0, 1)) for m in (world, skin))
             for frames, keep in chunks(self.count, max(start, lo), min(stop, hi), size):
-                yield frames, keep, poses[frames[0] - lo : frames[-1] + 1 - lo]
+                part = slice(frames[0] - lo, frames[-1] + 1 - lo)
+                yield frames, keep, poses[part], (world[part], skin[part])
 
     def run(self, start: int = 0, stop: int | None = None):
         """Yield ``(chunk, keep, positions)`` per chunk, positions one (F, n, 2)
         array per method, with every method's preconditions checked."""
         stop = self.count if stop is None else stop
-        for frames, keep, poses in self._poses(start, stop):
-            chunk = Chunk(self.rig, poses, frames, skinning=self.skinning)
+        for frames, keep, poses, matrices in self._poses(start, stop):
+            chunk = Chunk(self.rig, poses, frames, skinning=self.skinning, matrices=matrices)
             out = []
             for method in self.methods:
                 try:

@@ -78,19 +78,25 @@ class Skeleton:
 
     def world(self, poses: Poses) -> np.ndarray:
         """World matrices ``W_j = W_parent · L_j``, shape (F, B, 3, 3)."""
+        return np.ascontiguousarray(self.world_last(poses).transpose(3, 0, 1, 2))
+
+    def world_last(self, poses: Poses) -> np.ndarray:
+        """The same, frames last: (B, 3, 3, F), each bone's (3, 3, F) contiguous
+        (`transforms.matmul_last`; the same bits as products over (F, 3, 3))."""
         local = transforms.trs(
-            self.xy[:, 0] + poses.translation[..., 0],
-            self.xy[:, 1] + poses.translation[..., 1],
-            self.rotation + poses.rotation,
-            self.scale[:, 0] * poses.scale[..., 0],
-            self.scale[:, 1] * poses.scale[..., 1],
-        )
+            (self.xy[:, 0] + poses.translation[..., 0]).T,
+            (self.xy[:, 1] + poses.translation[..., 1]).T,
+            (self.rotation + poses.rotation).T,
+            (self.scale[:, 0] * poses.scale[..., 0]).T,
+            (self.scale[:, 1] * poses.scale[..., 1]).T,
+        )  # (B, F, 3, 3)
+        local = np.ascontiguousarray(local.transpose(0, 2, 3, 1))
         world = np.empty_like(local)
-        for j, p in enumerate(self.parent):
+        for j, p in enumerate(self.parent.tolist()):
             if p < 0:
-                world[:, j] = local[:, j]
+                world[j] = local[j]
             else:
-                world[:, j] = transforms.matmul(world[:, p], local[:, j])
+                world[j] = transforms.matmul_last(world[p], local[j])
         return world
 
     def bind_world(self) -> np.ndarray:

@@ -14,12 +14,13 @@ import pytest
 import reference
 from conftest import ROOT, at_pose, rig_data, strip_rig
 
-from ccm_cli import formats
+from ccm_cli import formats, pipeline
 from ccm_cli.layout import FREE
 from ccm_cli.methods import Chunk
 from ccm_cli.methods import ccm as ccm_module
 from ccm_cli.methods import lbs as lbs_module
 from ccm_cli.methods import psd as psd_module
+from ccm_cli.model import RigData
 from ccm_cli.pipeline import evaluate_positions, parse_spec
 from ccm_cli.skeleton import Poses
 
@@ -292,3 +293,35 @@ def test_ccm_agrees_with_itself_across_chunk_shapes():
     for f in range(5):
         alone = method.evaluate(Chunk(data, poses[f : f + 1], np.array([f])))[0]
         assert np.abs(alone - together[f]).max() < 1e-9
+
+
+def test_world_matrices_frames_last_are_the_same_bits():
+    """`transforms.matmul_last` (and the world and skinning matrices built
+    with it, for many chunks at once) equals `transforms.matmul` bit for bit."""
+    from ccm_cli import transforms
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(40, 3, 3)) * 10.0 ** rng.uniform(-6, 6, size=(40, 3, 3))
+    b = rng.normal(size=(40, 3, 3)) * 10.0 ** rng.uniform(-6, 6, size=(40, 3, 3))
+    last = transforms.matmul_last(a.transpose(1, 2, 0), b.transpose(1, 2, 0))
+    np.testing.assert_array_equal(last.transpose(2, 0, 1), transforms.matmul(a, b))
+
+    data = RigData.from_rig(formats.parse_rig(crowd_rig(600, 12, seed=1)))
+    animator = pipeline.Animator(data, formats.parse_anim(crowd_anim(12, 70, seed=1)))
+    evaluator = pipeline.Evaluator(data, animator, [])
+    for _, _, poses, (world, skin) in evaluator._poses(0, animator.count):
+        sk = data.skeleton
+        local = transforms.trs(
+            sk.xy[:, 0] + poses.translation[..., 0],
+            sk.xy[:, 1] + poses.translation[..., 1],
+            sk.rotation + poses.rotation,
+            sk.scale[:, 0] * poses.scale[..., 0],
+            sk.scale[:, 1] * poses.scale[..., 1],
+        )
+        expected = np.empty_like(local)
+        for j, p in enumerate(sk.parent):
+            expected[:, j] = (
+                local[:, j] if p < 0 else transforms.matmul(expected[:, p], local[:, j])
+            )
+        np.testing.assert_array_equal(world, expected)
+        np.testing.assert_array_equal(skin, transforms.matmul(expected, data.bind_inv))

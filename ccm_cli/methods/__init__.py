@@ -21,17 +21,24 @@ class Chunk:
     matrices ``W_j B_j^-1``; LBS positions computed on first use.
 
     ``skinning`` is the rig's `lbs.Skinning` (built once per rig by the
-    evaluator); without it one is built for this chunk. PSD and CCM run their
+    evaluator); without it one is built for this chunk. ``matrices``, if
+    given, are ``(world, skin)`` for these frames, computed by the caller for
+    many chunks at once (each frame's bits are its own: `transforms.matmul`). PSD and CCM run their
     own LBS product instead, which adds their corrections while it is in
     cache (PSD) or leaves out what the spline replaces (CCM).
     """
 
-    def __init__(self, rig: RigData, poses: Poses, frames: np.ndarray, *, skinning=None):
+    def __init__(
+        self, rig: RigData, poses: Poses, frames: np.ndarray, *, skinning=None, matrices=None
+    ):
         self.rig = rig
         self.poses = poses
         self.frames = frames
-        self.world = rig.skeleton.world(poses)
-        self.skin = transforms.matmul(self.world, rig.bind_inv)
+        if matrices is None:
+            world = rig.skeleton.world(poses)
+            matrices = world, transforms.matmul(world, rig.bind_inv)
+        #: (F, B, 3, 3) world matrices and skinning matrices ``W_j B_j^-1``
+        self.world, self.skin = matrices
         self._skinning = skinning
 
     def __len__(self) -> int:
