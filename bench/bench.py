@@ -350,7 +350,8 @@ def outside_rates(folder, files, n, frames, repeats, deform=True):
             long, short = cli_seconds(commands, repeats, out)
             shutil.rmtree(out, ignore_errors=True)
             row += outside_cells(vf, long, short)
-            row.append(f"{validate / (long - short):.2f}x" if long > short else "-")
+            both = validate > 0 and long > short  # else lost in start-up noise
+            row.append(f"{validate / (long - short):.2f}x" if both else "-")
         else:
             row += ["-"] * 4
         rows.append(row)
