@@ -539,7 +539,7 @@ class Batch:
 
     def _finish(self, job: JobState, hashes: dict) -> None:
         """The job's last task is done: remove what workers that died left in
-        its folders, write the manifest (with the files' sha256 the finish
+        its folders, write the manifest (with the files' digests the finish
         task read), release the folder."""
         run = job.run
         try:

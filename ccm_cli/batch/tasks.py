@@ -120,7 +120,7 @@ class Result:
     """What a task gives back: ``bounds`` (check: ``(lo, hi)``, each
     (methods, 2)), ``metrics`` (write, compare: the chunks' frame numbers and
     per method their `metrics.FrameMetrics`), ``files`` (finish: every file
-    of the job, relative to its folder, with its sha256), or ``error``:
+    of the job, relative to its folder, with its digest), or ``error``:
     ``(message, file, path)`` of the `CcmError` it met."""
 
     task: Task
@@ -301,7 +301,13 @@ def _finish(task: Task, job) -> Result:
             for mine, theirs in zip(extras.results, results, strict=True):
                 mine += theirs
         written += extras.finish()
-    hashes = {path.relative_to(run.out).as_posix(): files.sha256(path) for path in written}
+    from ccm_cli import manifest
+
+    digest = manifest.digest_name()  # the manifest's: BLAKE3 unless CCM_DIGEST says
+    hashes = {
+        path.relative_to(run.out).as_posix(): files.digest(path, manifest.hasher(digest))
+        for path in written
+    }
     return Result(task, files=hashes)
 
 
