@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import os
 import struct
 from pathlib import Path
 
@@ -585,7 +586,7 @@ def _import_cli(src, out, capsys):
     return exc.value.code, capsys.readouterr().err.splitlines()
 
 
-SUPPORTED = "glTF 2.0 JSON (.gltf), glTF 2.0 binary (.glb), Godot 4 text scene (.tscn)"
+SUPPORTED = "glTF 2.0 JSON (.gltf), glTF 2.0 binary (.glb), Godot text scene (.tscn)"
 
 
 @pytest.mark.parametrize("content", ['{"name": "not a rig"}', "[1, 2]", "hello", ""])
@@ -878,3 +879,115 @@ def test_compare_runs_on_the_real_imports(tmp_path, source, animation):
     for method in ("lbs", "psd", "ccm", "dqs"):
         assert len(list((out / method).glob("frame_*.csv"))) == 12
     assert len(list((out / "compare").glob("frame_*.png"))) == 12
+
+
+# ---------------------------------------------------------------------------
+# The same gBot in other save versions: Godot 4.0 (NodePath bone paths,
+# ``anims/NAME``, ``loop = true``) and Godot 3 (Pool*Array values).
+
+GBOT_40 = REALDATA / "godot-gbot-4.0" / "player.tscn"
+GBOT_3 = REALDATA / "godot-gbot-3.x" / "player.tscn"
+GBOT_ANIMATIONS = ["fall", "fly", "idle", "jump", "land", "land_hard", "run", "walk"]
+
+
+def real_sample(path: Path) -> Path:
+    """A real sample: skipped when absent outside CI, a failure in CI."""
+    if not path.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"real sample missing in CI: {path}")
+        pytest.skip(f"real sample not present ({path})")
+    return path
+
+
+def _frames(result, name):
+    return pipeline_lbs(result.rig, result.animations[name])
+
+
+@pytest.mark.parametrize("other", [GBOT_40, GBOT_3], ids=["godot-4.0", "godot-3"])
+def test_gbot_saved_by_other_versions_gives_the_same_frames(other):
+    base = import_file(real_sample(GBOT))
+    got = import_file(real_sample(other))
+    assert sorted(got.animations) == GBOT_ANIMATIONS
+    assert [p["name"] for p in got.rig["parts"]] == [p["name"] for p in base.rig["parts"]]
+    # Every vertex is skinned: the NodePath("Hip") paths name the bones.
+    assert all("static" not in w for p in got.rig["parts"] for w in p["weights"])
+    for b, o in zip(base.rig["bones"], got.rig["bones"], strict=True):
+        assert {k: v for k, v in b.items() if k != "length"} == {
+            k: v for k, v in o.items() if k != "length"
+        }
+    for name in GBOT_ANIMATIONS:
+        anim = got.animations[name]
+        if name == "fall":
+            # These saves keep Hip at y = -18.5221 (its rest: -11), and "fall"
+            # leaves Hip's position alone (its track has no keys), so ccm keys
+            # the saved position, 7.5221 up; the newer save has Hip at rest.
+            hip = anim["tracks"]["Hip"]
+            assert hip.pop("translation") == [{"t": 0.0, "value": [0.0, 7.5221]}]
+            assert "translation" not in base.animations[name]["tracks"]["Hip"]
+        assert anim == {**base.animations[name], "note": anim["note"]}, name
+        assert np.max(np.abs(_frames(got, name) - _frames(base, name))) < 1e-9, name
+
+
+def test_gbot_4_0_warns_of_what_it_drops():
+    result = import_file(real_sample(GBOT_40))
+    assert result.warnings == [
+        "textures and UVs dropped (ccm fills parts with flat colours): 'RightArm', 'RightLeg', "
+        "'Body', 'LeftLeg', 'Head', 'Chin', 'LeftArm'"
+    ]
+    assert "Godot 4 scene" in result.rig["note"] and "scene order" in result.rig["note"]
+    assert "Godot 3 scene" in import_file(real_sample(GBOT_3)).rig["note"]
+
+
+def _tiny_variant(tmp_path, old, new, name="variant.tscn"):
+    text = TINY_TSCN.read_text()
+    assert old in text
+    path = tmp_path / name
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_nodepath_bone_paths_are_read(tmp_path):
+    src = _tiny_variant(tmp_path, 'bones = ["upper", ', 'bones = [NodePath("upper"), ')
+    src.write_text(src.read_text().replace('"upper/lower", ', 'NodePath("upper/lower"), '))
+    assert import_file(src).rig["parts"] == import_file(TINY_TSCN).rig["parts"]
+
+
+def test_polygon_bound_to_no_bone_is_an_error(tmp_path):
+    src = _tiny_variant(tmp_path, 'bones = ["upper", ', 'bones = ["Upper", ')
+    src.write_text(src.read_text().replace('"upper/lower", ', '"Upper/lower", '))
+    with pytest.raises(
+        InputError,
+        match=r"Polygon2D 'Strip' is skinned to the skeleton but none "
+        r"of its 8 vertices has a bone weight \(its bone paths: 'Upper', "
+        r"'Upper/lower'\)",
+    ):
+        import_file(src)
+
+
+def test_draw_order_settings_and_names_with_newlines_are_warned_on_one_line(tmp_path):
+    src = _tiny_variant(
+        tmp_path,
+        "internal_vertex_count = 2",
+        "internal_vertex_count = 2\nz_index = 3\n\n"
+        '[node name="a\\nb" type="Polygon2D" parent="Rig"]',
+    )
+    result = import_file(src)
+    assert all("\n" not in w for w in result.warnings)
+    assert "Polygon2D 'a\\nb' is not skinned to the skeleton; skipped" in result.warnings
+    assert any(
+        w.startswith("draw order settings (z_index") and "'Rig/Strip'" in w for w in result.warnings
+    )
+
+
+def test_godot3_cubic_tracks_are_refused(tmp_path):
+    src = _tiny_variant(
+        tmp_path, "[gd_scene load_steps=4 format=3", "[gd_scene load_steps=4 format=2"
+    )
+    text = src.read_text().replace("PackedFloat32Array", "PoolRealArray")
+    src.write_text(text.replace("tracks/0/interp = 1", "tracks/0/interp = 2"))
+    with pytest.raises(
+        InputError,
+        match=r"track 0 \('Rig/Skeleton2D/upper:rotation_degrees'\): "
+        "Godot 3 cubic interpolation is not imported",
+    ):
+        import_file(src)

@@ -1,5 +1,7 @@
-"""Godot 4 import: a Skeleton2D with its Bone2D children, the Polygon2D nodes
-skinned to it and the AnimationPlayer's animations of the bones.
+"""Godot import: a Skeleton2D with its Bone2D children, the Polygon2D nodes
+skinned to it and the AnimationPlayer's animations of the bones, from Godot 4
+scenes and from Godot 3 ones (``format=2``, ``Pool*Array`` values, the player's
+``anims/NAME``), which differ in the ways listed at `Dialect`.
 
 Godot skins a Polygon2D vertex in the skeleton's space: each bone contributes
 ``pose_j · inv(rest_j)`` (both accumulated down the bone tree, ``rest`` the
@@ -17,6 +19,7 @@ pose minus rest) wherever they differ.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +36,7 @@ from ccm_cli.importers.mesh import (
     file_stem,
     mesh_parts,
     normalize_weights,
+    say,
     unique_names,
     unwrap_degrees,
     wrap_degrees,
@@ -41,6 +45,43 @@ from ccm_cli.importers.source import Source
 from ccm_cli.importers.tscn import Ctor, parse
 
 MIRROR = np.diag([1.0, -1.0, 1.0])
+
+
+def node_path(value, what: str) -> str:
+    """A node path as text: a ``NodePath("...")`` value (Godot 4.0 writes the
+    Polygon2D's bone paths so, Godot 4.1+ and 3 as plain strings) or a string."""
+    if isinstance(value, Ctor) and value.name == "NodePath" and len(value.args) == 1:
+        value = value.args[0]
+    if isinstance(value, str):
+        return value
+    raise ValueError(f"{what}: expected a node path, got {type(value).__name__}")
+
+
+@dataclass(frozen=True)
+class Dialect:
+    """What differs between the scene formats that ccm reads.
+
+    Godot 3 (``Pool*Array`` values): an Animation's ``loop = true`` (Godot 4:
+    ``loop_mode``), value-track update modes 0 continuous, 1 discrete, 2
+    trigger, 3 capture (Godot 4: 0, 1, 2 capture), interpolation 2 a uniform
+    Catmull-Rom (Godot 4's cubic is in time; ccm reads only Godot 4's), no
+    angle interpolations, and a Bone2D's drawn length ``default_length``.
+    Godot 4.0 may keep ``anims/NAME`` and ``loop`` from a converted scene;
+    those are read in both.
+    """
+
+    godot3: bool
+
+    @classmethod
+    def of(cls, source: Source) -> Dialect:
+        return cls(
+            re.search(rb"\bPool(Real|Int|Byte|String|Vector[23]|Color)Array\s*\(", source.data)
+            is not None
+        )
+
+    @property
+    def name(self) -> str:
+        return "Godot 3" if self.godot3 else "Godot 4"
 
 
 def _vec2(value, default=(0.0, 0.0)) -> tuple[float, float]:
@@ -78,7 +119,10 @@ def node_matrix(props: dict) -> np.ndarray:
     """A Node2D's local transform from position, rotation, scale and skew
     (Godot's ``Transform2D(rotation, scale, skew, position)``)."""
     px, py = _vec2(props.get("position"))
-    rot = float(props.get("rotation", 0.0))
+    if "rotation" not in props and "rotation_degrees" in props:  # Godot 3.0 and 3.1
+        rot = math.radians(float(props["rotation_degrees"]))
+    else:
+        rot = float(props.get("rotation", 0.0))
     sx, sy = _vec2(props.get("scale"), (1.0, 1.0))
     skew = float(props.get("skew", 0.0))
     return np.array(
@@ -96,6 +140,7 @@ class Scene:
 
     def __init__(self, source: Source):
         self.file = source.file
+        self.dialect = Dialect.of(source)
         self.sections = parse(source.text("a text scene"), file=self.file)
         self.sub = {s.attrs.get("id"): s for s in self.sections if s.tag == "sub_resource"}
         self.nodes: dict[tuple, dict] = {}
@@ -216,13 +261,14 @@ def detect(source: Source) -> bool:
 
 
 def import_tscn(source: Source, *, animation=None, fps=None) -> ImportResult:
-    """Import a Godot 4 ``.tscn`` scene (see the module docstring)."""
+    """Import a Godot ``.tscn`` scene (see the module docstring)."""
     path = source.path
     scene = Scene(source)
     warnings: list[str] = []
     skeleton = _skeleton(scene, warnings)
     bones = _bone_docs(scene, skeleton)
     parts, static_bone = _parts(scene, skeleton, warnings)
+    _dropped_looks(scene, warnings)
     if static_bone is not None:
         bones.append({"name": static_bone, "parent": None, "length": 0.0})
     stem = file_stem(path.stem)
@@ -231,9 +277,10 @@ def import_tscn(source: Source, *, animation=None, fps=None) -> ImportResult:
         "version": 1,
         "name": stem,
         "note": (
-            f"Imported from Godot scene {path.name}: Skeleton2D {'/'.join(skeleton.path)!r}, in "
-            "skeleton space with y mirrored (Godot's y points down, ccm's up), so rotations "
-            "change sign. Bind pose from the bones' rest transforms."
+            f"Imported from {scene.dialect.name} scene {path.name}: Skeleton2D "
+            f"{'/'.join(skeleton.path)!r}, in skeleton space with y mirrored (Godot's y points "
+            "down, ccm's up), so rotations change sign. Bind pose from the bones' rest "
+            "transforms; parts in scene order (Godot's drawing order)."
         ),
         "bones": bones,
         "parts": parts,
@@ -276,7 +323,7 @@ def _skeleton(scene: Scene, warnings: list) -> _Skeleton:
     if len(skeletons) > 1:
         warnings.append(
             "only the first Skeleton2D is imported; ignored: "
-            + ", ".join("/".join(p) for p in skeletons[1:])
+            + ", ".join(say("/".join(p)) for p in skeletons[1:])
         )
     skel_props = scene.nodes[skel]["props"]
     if skel_props.get("modification_stack") is not None or any(
@@ -307,11 +354,13 @@ def _skeleton(scene: Scene, warnings: list) -> _Skeleton:
     for k, name in enumerate(names):
         x, y, rot, sx, sy, skew = decompose2(rest[k])
         if skew > tol.SKEW:
-            warnings.append(f"bone {name!r}: its rest transform has skew; ccm cannot represent it")
+            warnings.append(
+                f"bone {say(name)}: its rest transform has skew; ccm cannot represent it"
+            )
         bind_values.append((x, y, rot, sx, sy))
         x, y, rot, sx, sy, skew = decompose2(saved[k])
         if skew > tol.SKEW:
-            warnings.append(f"bone {name!r}: its saved pose has skew; ccm cannot represent it")
+            warnings.append(f"bone {say(name)}: its saved pose has skew; ccm cannot represent it")
         pose_values.append((x, y, rot, sx, sy))
     return _Skeleton(skel, bone_paths, names, index, parent, bind_values, pose_values)
 
@@ -323,7 +372,9 @@ def _bone_docs(scene: Scene, skeleton: _Skeleton) -> list[dict]:
     for k, name in enumerate(names):
         props = scene.nodes[skeleton.bone_paths[k]]["props"]
         kids = [c for c in range(len(names)) if parent[c] == k]
-        if props.get("auto_calculate_length_and_angle", True) is False or not kids:
+        if scene.dialect.godot3:
+            length = float(props.get("default_length", 16.0))
+        elif props.get("auto_calculate_length_and_angle", True) is False or not kids:
             length = float(props.get("length", 16.0))
         else:
             length = math.hypot(*skeleton.bind_values[kids[0]][:2])
@@ -355,14 +406,23 @@ def _parts(scene: Scene, skeleton: _Skeleton, warnings: list) -> tuple[list[dict
         polygon = _skinned_polygon(scene, p, skeleton, skel_inv, warnings)
         if polygon is None:
             continue
-        pts2, weights, unbound = polygon
+        pts2, weights, unbound, paths = polygon
         label = str(node["name"])
+        if len(unbound) == len(pts2):
+            # Godot draws such a polygon still, whatever the bones do: an import
+            # that keeps it would look right at rest and be wrong in every frame.
+            raise InputError(
+                f"Polygon2D {say(label)} is skinned to the skeleton but none of its "
+                f"{len(pts2)} vertices has a bone weight (its bone paths: "
+                f"{', '.join(map(say, paths)) or 'none'})",
+                file=scene.file,
+            )
         if unbound:
             if static_bone is None:
                 static_bone = unique_names(skeleton.names + ["static"], "bone")[-1]
             warnings.append(
-                f"Polygon2D {label!r}: {len(unbound)} vertices have no bone weight (Godot leaves "
-                f"them unskinned); bound to a static bone {static_bone!r}"
+                f"Polygon2D {say(label)}: {len(unbound)} of its {len(pts2)} vertices have no bone "
+                f"weight (Godot leaves them unskinned); bound to a static bone {say(static_bone)}"
             )
             for i in unbound:
                 weights[i] = {static_bone: 1.0}
@@ -378,32 +438,33 @@ def _parts(scene: Scene, skeleton: _Skeleton, warnings: list) -> tuple[list[dict
 
 def _skinned_polygon(scene: Scene, p: tuple, skeleton: _Skeleton, skel_inv, warnings):
     """A Polygon2D's vertices in ccm's skeleton space (n, 2), their weight maps
-    (None where a vertex has no weight) and the indices of those unweighted
-    vertices; None (with a warning) for a polygon that is not imported."""
+    (None where a vertex has no weight), the indices of those unweighted
+    vertices and the bone paths it names; None (with a warning) for a polygon
+    that is not imported."""
     node = scene.nodes[p]
     props = node["props"]
     label = str(node["name"])
     ref = props.get("skeleton")
-    target = scene.resolve(p, ref.args[0]) if isinstance(ref, Ctor) and ref.args else None
+    target = None if ref is None else scene.resolve(p, node_path(ref, f"Polygon2D {label!r}"))
     if target != skeleton.path or not props.get("bones"):
-        warnings.append(f"Polygon2D {label!r} is not skinned to the skeleton; skipped")
+        warnings.append(f"Polygon2D {say(label)} is not skinned to the skeleton; skipped")
         return None
     pts = _points(props.get("polygon", Ctor("PackedVector2Array", ())))
     n = len(pts)
     if n < 3:
-        warnings.append(f"Polygon2D {label!r} has fewer than 3 vertices; skipped")
+        warnings.append(f"Polygon2D {say(label)} has fewer than 3 vertices; skipped")
         return None
     ox, oy = _vec2(props.get("offset"))
     to_skel = skel_inv @ scene.global_matrix(p)
     local = np.column_stack([pts + [ox, oy], np.ones(n)])
     pts2 = (MIRROR @ to_skel @ local.T).T[:, :2]
-    weights, unbound, missing = _godot_weights(props["bones"], n, scene, skeleton)
+    weights, unbound, missing, paths = _godot_weights(props["bones"], n, scene, skeleton)
     if missing:
         warnings.append(
-            f"Polygon2D {label!r}: weights for bone paths not in the skeleton ignored (as "
-            f"Godot does): {', '.join(missing)}"
+            f"Polygon2D {say(label)}: weights for bone paths not in the skeleton ignored (as "
+            f"Godot does): {', '.join(map(say, missing))}"
         )
-    return pts2, weights, unbound
+    return pts2, weights, unbound, paths
 
 
 def _polygon_parts(scene: Scene, node: dict, pts2, weights, warnings) -> list[tuple[str, dict]]:
@@ -444,6 +505,50 @@ def _polygon_parts(scene: Scene, node: dict, pts2, weights, warnings) -> list[tu
     return out
 
 
+#: Polygon2D properties that shape how it looks, not where its vertices go.
+_TEXTURE = ("texture", "uv")
+#: CanvasItem properties that change the drawing order, with their defaults.
+_ORDER = {
+    "z_index": 0,
+    "z_as_relative": True,
+    "show_behind_parent": False,
+    "y_sort_enabled": False,
+    "sort_enabled": False,
+}
+
+
+def _dropped_looks(scene: Scene, warnings) -> None:
+    """One warning each for textures/UVs and for draw-order settings that the
+    polygons have and ccm drops (it fills parts with flat colours, in order)."""
+    polys = [p for p in scene.order if scene.nodes[p]["type"] == "Polygon2D"]
+    textured = [
+        scene.nodes[p]["name"]
+        for p in polys
+        if any(scene.nodes[p]["props"].get(k) for k in _TEXTURE)
+    ]
+    if textured:
+        warnings.append(
+            f"textures and UVs dropped (ccm fills parts with flat colours): "
+            f"{', '.join(map(say, textured))}"
+        )
+    # The polygons and the nodes above them: any of them can reorder a subtree.
+    above = {p[:k] for p in polys for k in range(1, len(p) + 1)}
+    ordered = [
+        "/".join(p)
+        for p in scene.order
+        if p in above
+        and any(
+            k in scene.nodes[p]["props"] and scene.nodes[p]["props"][k] != d
+            for k, d in _ORDER.items()
+        )
+    ]
+    if ordered:
+        warnings.append(
+            "draw order settings (z_index, show_behind_parent, y-sort) dropped: ccm draws parts "
+            f"in scene order; they are set on {', '.join(map(say, ordered))}"
+        )
+
+
 def _convert_animations(scene: Scene, skeleton: _Skeleton, animation, fps, warnings) -> dict:
     """ccm-anim documents by file stem: every animation, or the one asked for."""
     anims = _animations(scene, warnings)
@@ -474,10 +579,12 @@ def _godot_weights(bones_prop, n, scene: Scene, skeleton: _Skeleton):
     order, each vertex keeping its four largest weights (ties to the earlier
     bone), normalized."""
     top = [[] for _ in range(n)]  # (weight, bone index), largest first
-    missing = []
+    missing, paths = [], []
     items = list(bones_prop)
     for e in range(0, len(items) - 1, 2):
-        bone_path, w = str(items[e]), _floats(items[e + 1])
+        bone_path = node_path(items[e], f"bones[{e}]")
+        w = _floats(items[e + 1])
+        paths.append(bone_path)
         if len(w) != n:
             continue  # Godot skips arrays of the wrong length
         target = Scene.resolve(skeleton.path, bone_path)
@@ -502,7 +609,7 @@ def _godot_weights(bones_prop, n, scene: Scene, skeleton: _Skeleton):
             continue
         pairs = [(skeleton.names[b], wk) for wk, b in top[j]]
         weights.append(normalize_weights(pairs, file=scene.file, what=f"vertex {j}"))
-    return weights, unbound, missing
+    return weights, unbound, missing, paths
 
 
 def _animations(scene: Scene, warnings) -> dict:
@@ -513,13 +620,16 @@ def _animations(scene: Scene, warnings) -> dict:
         if node["type"] != "AnimationPlayer":
             continue
         root_ref = node["props"].get("root_node")
-        root = scene.resolve(p, root_ref.args[0] if isinstance(root_ref, Ctor) else "..")
+        root = scene.resolve(p, ".." if root_ref is None else node_path(root_ref, "root_node"))
         libs = []
         for k, v in node["props"].items():
             if k == "libraries" and isinstance(v, dict):
                 libs += list(v.items())
             elif k.startswith("libraries/"):
                 libs.append((k[len("libraries/") :], v))
+            elif k.startswith("anims/"):  # Godot 3, and 4.0 scenes converted from it
+                full = k[len("anims/") :]
+                out[full] = (scene.subresource(v, f"animation {full!r}"), root)
         for lib_name, ref in libs:
             lib = scene.subresource(ref, f"AnimationPlayer {node['name']!r} library")
             data = lib.props.get("_data", {})
@@ -546,7 +656,7 @@ def _animation(scene: Scene, skeleton: _Skeleton, name, sec, root, fps, warnings
     bind_values, pose_values = skeleton.bind_values, skeleton.pose_values
     props = sec.props
     length = float(props.get("length", 1.0))
-    loop = int(props.get("loop_mode", 0)) != 0
+    loop = int(props.get("loop_mode", 0)) != 0 or props.get("loop") is True
     groups: dict[int, dict] = {}  # track index -> its properties
     for k, v in props.items():
         head, _, rest = k.partition("/")
@@ -558,8 +668,7 @@ def _animation(scene: Scene, skeleton: _Skeleton, name, sec, root, fps, warnings
     for i in sorted(groups):
         g = groups[i]
         kind = g.get("type", "value")
-        tpath = g.get("path")
-        tpath = tpath.args[0] if isinstance(tpath, Ctor) else str(tpath)
+        tpath = node_path(g.get("path"), f"animation {name!r}: track {i}")
         if not g.get("enabled", True):
             continue
         if kind != "value":
@@ -588,24 +697,35 @@ def _animation(scene: Scene, skeleton: _Skeleton, name, sec, root, fps, warnings
                 file=scene.file,
             )
         trans = _floats(keys.get("transitions", [1.0] * len(times)))
+        if len(trans) != len(times):  # Godot 3 and 4.0 may write none: linear
+            trans = [1.0] * len(times)
         interp = int(g.get("interp", 1))
-        step = int(keys.get("update", 0)) == 1 or interp == 0
-        if int(keys.get("update", 0)) == 2:
-            warnings.append(f"animation {name!r}: {tpath}: capture mode treated as continuous")
+        update = int(keys.get("update", 0))
+        if scene.dialect.godot3:
+            if interp == 2:
+                raise InputError(
+                    f"animation {name!r}: track {i} ({say(tpath)}): Godot 3 cubic interpolation "
+                    "is not imported (ccm reads Godot 4's); set the track to linear",
+                    file=scene.file,
+                )
+            update = {2: 1, 3: 2}.get(update, update)  # trigger is discrete; capture
+        step = update == 1 or interp == 0
+        if update == 2:
+            warnings.append(f"animation {name!r}: {say(tpath)}: capture mode treated as continuous")
         track = _Track(
             times, vals, trans, interp, step, angle=prop.startswith("rotation") and interp in (3, 4)
         )
         ch = (index[target], _CHANNEL[prop])
         if ch in channels:
             warnings.append(
-                f"animation {name!r}: {tpath}: a second track of one channel; the last wins"
+                f"animation {name!r}: {say(tpath)}: a second track of one channel; the last wins"
             )
         channels[ch] = (track, loop and bool(g.get("loop_wrap", True)))
         all_times += times
     if ignored:
         warnings.append(
             f"animation {name!r}: {len(ignored)} tracks ignored (not a bone's rotation, position "
-            f"or scale): {', '.join(ignored)}"
+            f"or scale): {', '.join(map(say, ignored))}"
         )
     step_prop = props.get("step")
     if fps is not None:
@@ -718,4 +838,4 @@ def _edge(x, t, v):
     return np.asarray(v[i]) + c * (np.asarray(v[i + 1]) - np.asarray(v[i]))
 
 
-IMPORTER = Importer("Godot 4 text scene", (".tscn",), detect, import_tscn)
+IMPORTER = Importer("Godot text scene", (".tscn",), detect, import_tscn)

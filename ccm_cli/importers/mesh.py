@@ -266,6 +266,15 @@ def unique_names(names: list[str], fallback: str) -> list[str]:
     return out
 
 
+def say(name) -> str:
+    """A name as messages quote it: on one line (newlines and other control
+    characters escaped, as ``repr`` does) and cut when very long."""
+    text = str(name)
+    if len(text) > 80:
+        text = f"{text[:60]}...({len(text)} characters)"
+    return repr(text)
+
+
 def file_stem(name: str) -> str:
     """A name that is safe inside a file name (``walk/left`` -> ``walk_left``)."""
     stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._")
