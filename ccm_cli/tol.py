@@ -63,6 +63,11 @@ REST_OFFSET = 1e-9
 #: Key times lie on a frame rate's grid when time × fps is within this of a
 #: whole frame (float32 times are off by ~1e-7 s).
 FPS_GRID = 1e-3
+#: DragonBones: a ccm bind matrix equals the runtime's setup matrix, and ccm's
+#: LBS its vertices, when they agree within this (relative to the largest
+#: linear entry, or to the rig's size for positions); above it the import
+#: says by how much they differ.
+DB_MATCH = 1e-9
 #: A floor under the scale of relative tests, so a zero matrix or a zero
 #: tangent does not divide by zero.
 TINY = 1e-300

@@ -586,7 +586,10 @@ def _import_cli(src, out, capsys):
     return exc.value.code, capsys.readouterr().err.splitlines()
 
 
-SUPPORTED = "glTF 2.0 JSON (.gltf), glTF 2.0 binary (.glb), Godot text scene (.tscn)"
+SUPPORTED = (
+    "glTF 2.0 JSON (.gltf), glTF 2.0 binary (.glb), Godot text scene (.tscn), "
+    "DragonBones JSON (_ske.json)"
+)
 
 
 @pytest.mark.parametrize("content", ['{"name": "not a rig"}', "[1, 2]", "hello", ""])
@@ -600,36 +603,26 @@ def test_unknown_file_lists_the_formats(tmp_path, capsys, content):
     assert not (tmp_path / "o").exists()
 
 
-def _dragonbones():
-    return {"frameRate": 24, "name": "Dragon", "version": "5.5", "armature": [{"name": "a"}]}
-
-
 def _spine():
     return {"skeleton": {"spine": "4.1.17"}, "bones": [{"name": "root"}], "slots": []}
 
 
-@pytest.mark.parametrize(
-    "doc, name", [(_dragonbones(), "DragonBones JSON"), (_spine(), "Spine JSON")]
-)
 @pytest.mark.parametrize("filename", ["hero.json", "hero.gltf"])
-def test_recognised_but_unsupported_formats_are_refused_by_name(
-    tmp_path, capsys, doc, name, filename
-):
+def test_recognised_but_unsupported_formats_are_refused_by_name(tmp_path, capsys, filename):
     src = tmp_path / filename
-    src.write_text(json.dumps(doc))
+    src.write_text(json.dumps(_spine()))
     status, err = _import_cli(src, tmp_path / "o", capsys)
     assert status == 2
-    assert err == [f"ccm: {src}: {name} is not supported yet; ccm imports {SUPPORTED}"]
+    assert err == [f"ccm: {src}: Spine JSON is not supported yet; ccm imports {SUPPORTED}"]
     assert not (tmp_path / "o").exists()
 
 
-def test_real_dragonbones_files_are_refused_by_name(tmp_path):
-    found = sorted((REALDATA / "dragonbones").glob("*_ske.json"))
-    if not found:
-        pytest.skip("real DragonBones samples not present")
-    for src in found:
-        with pytest.raises(FormatError, match=r"_ske\.json: DragonBones JSON is not supported"):
-            import_file(src)
+@pytest.mark.parametrize("filename", ["hero.json", "hero.gltf"])
+def test_dragonbones_is_told_by_its_content(tmp_path, filename):
+    src = tmp_path / filename
+    src.write_text(json.dumps({"frameRate": 24, "version": "5.5", "armature": [{"name": "a"}]}))
+    with pytest.raises(InputError, match=r"armature\[0\]\.bone: the armature has no bones"):
+        import_file(src)
 
 
 def test_detection_is_by_content_not_extension(tmp_path):
@@ -661,11 +654,11 @@ def test_every_registered_importer_has_a_name_extensions_and_a_detector():
     assert len(importers()) == len(IMPORTERS)
     for imp in importers():
         assert isinstance(imp, Importer) and imp.name and callable(imp.detect)
-        assert imp.extensions and all(e.startswith(".") and e == e.lower() for e in imp.extensions)
-    assert [imp.name for imp in importers() if imp.load is None] == [
-        "DragonBones JSON",
-        "Spine JSON",
-    ]
+        assert imp.extensions and all(
+            e.endswith((".gltf", ".glb", ".tscn", ".json")) and e == e.lower()
+            for e in imp.extensions
+        )
+    assert [imp.name for imp in importers() if imp.load is None] == ["Spine JSON"]
 
 
 def test_write_refuses_to_overwrite_source(tmp_path):

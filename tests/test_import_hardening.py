@@ -196,7 +196,9 @@ def test_fifo_as_buffer(tmp_path):
     doc, blob = tiny_gltf()
     os.mkfifo(tmp_path / "pipe.bin")
     src = _with_blob_file(tmp_path, doc, blob, "pipe.bin")
-    assert_refused(tmp_path, src, r"buffers\[0\]: 'pipe\.bin': cannot read a FIFO; expected a regular file")
+    assert_refused(
+        tmp_path, src, r"buffers\[0\]: 'pipe\.bin': cannot read a FIFO; expected a regular file"
+    )
 
 
 def test_dev_zero_symlink_as_buffer(tmp_path):
@@ -301,7 +303,9 @@ def test_fifo_and_device_as_source(tmp_path):
     os.mkfifo(tmp_path / "pipe.gltf")
     assert_refused(tmp_path, tmp_path / "pipe.gltf", r"cannot read a FIFO; expected a regular file")
     (tmp_path / "zero.glb").symlink_to("/dev/zero")
-    assert_refused(tmp_path, tmp_path / "zero.glb", r"cannot read a character device; expected a regular")
+    assert_refused(
+        tmp_path, tmp_path / "zero.glb", r"cannot read a character device; expected a regular"
+    )
 
 
 def test_unknown_and_unsupported_sources(tmp_path):
@@ -310,7 +314,7 @@ def test_unknown_and_unsupported_sources(tmp_path):
     assert_refused(tmp_path, src, r"unknown file format; ccm imports glTF 2\.0 JSON \(\.gltf\), ")
     src = tmp_path / "hero_ske.json"
     src.write_text(json.dumps({"version": "5.5", "frameRate": 24, "armature": []}))
-    assert_refused(tmp_path, src, r"DragonBones JSON is not supported yet; ccm imports glTF")
+    assert_refused(tmp_path, src, r"armature: no armature in the file")
     src = tmp_path / "hero.json"
     src.write_text(json.dumps({"skeleton": {"spine": "4.2"}, "bones": []}))
     assert_refused(tmp_path, src, r"Spine JSON is not supported yet; ccm imports glTF")

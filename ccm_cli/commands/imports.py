@@ -28,11 +28,16 @@ from ccm_cli.importers import import_file, write_result
     default=None,
     help="Frame rate of the animations (default: the source's sampling, else 24).",
 )
-def command(source, out_dir, animation, fps):
-    """Import a glTF skin (.gltf, .glb) or a Godot Skeleton2D scene (.tscn) as a
-    ccm rig and one animation file per animation. What ccm cannot represent is
-    reported as warnings on stderr."""
-    result = import_file(source, animation=animation, fps=fps)
+@click.option(
+    "--armature",
+    default=None,
+    help="DragonBones: import this armature (a file with several needs it).",
+)
+def command(source, out_dir, animation, fps, armature):
+    """Import a glTF skin (.gltf, .glb), a Godot Skeleton2D scene (.tscn) or a
+    DragonBones armature (_ske.json) as a ccm rig and one animation file per
+    animation. What ccm cannot represent is reported as warnings on stderr."""
+    result = import_file(source, animation=animation, fps=fps, armature=armature)
     for line in result.warnings:
         warn(line)
     for path in write_result(result, out_dir, source=source):

@@ -72,17 +72,21 @@ class Importer:
     name : str
         As messages say it: ``"glTF 2.0 binary"``.
     extensions : tuple of str
-        Lower case, with the dot: ``(".glb",)``.
+        How the file names end, lower case: ``(".glb",)``, ``("_ske.json",)``.
     detect : (Source) -> bool
         Whether the file's content is in this format (its extension aside).
     load : (Source, *, animation, fps) -> ImportResult, or None
         The import; None for a format recognised only to be refused by name.
+    takes_armature : bool
+        Whether the format holds several armatures, one chosen by ``armature``
+        (then ``load`` takes that keyword too).
     """
 
     name: str
     extensions: tuple[str, ...]
     detect: Callable[[Source], bool]
     load: Callable[..., ImportResult] | None = None
+    takes_armature: bool = False
 
     def describe(self) -> str:
         """``glTF 2.0 binary (.glb)``."""
@@ -117,22 +121,34 @@ def detect(source: Source) -> Importer:
     # Content that no detector knows, in a file whose extension names a format,
     # is left to that importer, which says what is wrong with it ("not valid
     # glTF JSON", "no [gd_scene] header") better than a list of formats would.
-    suffix = source.path.suffix.lower()
+    name = source.path.name.lower()
     for imp in importers():
-        if imp.load is not None and suffix in imp.extensions:
+        if imp.load is not None and name.endswith(imp.extensions):
             return imp
     raise FormatError(f"unknown file format; ccm imports {supported()}", file=source.file)
 
 
-def import_file(source, *, animation: str | None = None, fps: float | None = None) -> ImportResult:
+def import_file(
+    source,
+    *,
+    animation: str | None = None,
+    fps: float | None = None,
+    armature: str | None = None,
+) -> ImportResult:
     """Read ``source`` and convert it; ``animation`` keeps only that one
-    (by its source name or its file stem), ``fps`` sets the frame rate."""
+    (by its source name or its file stem), ``fps`` sets the frame rate,
+    ``armature`` picks one of a DragonBones file's armatures."""
     if fps is not None and not fps > 0:
         raise UsageError(f"--fps must be positive, got {fps}")
     src = Source(source)
     imp = detect(src)
+    options = {}
+    if armature is not None:
+        if not imp.takes_armature:
+            raise UsageError(f"--armature: {imp.name} files have no armatures to choose from")
+        options["armature"] = armature
     try:
-        return imp.load(src, animation=animation, fps=fps)
+        return imp.load(src, animation=animation, fps=fps, **options)
     except (
         KeyError,
         IndexError,
