@@ -45,8 +45,8 @@ COMMANDS = {
     ),
     "import": (
         "ccm_cli.commands.imports",
-        "Import a glTF skin (.gltf, .glb) or a Godot Skeleton2D scene (.tscn) as a ccm rig "
-        "and one animation file per animation.",
+        "Import a glTF skin (.gltf, .glb), a Godot Skeleton2D scene (.tscn) or a DragonBones "
+        "armature (_ske.json) as a ccm rig and one animation file per animation.",
     ),
     "schema": (
         "ccm_cli.commands.validate:schema",
