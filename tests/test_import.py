@@ -30,10 +30,15 @@ SIMPLESKIN = REALDATA / "gltf-simpleskin" / "SimpleSkin.gltf"
 GBOT = REALDATA / "godot-gbot" / "player.tscn"
 DATA = Path(__file__).resolve().parent / "data" / "import"
 
+# Real samples are skipped when absent, except in CI (``CI`` set), where a
+# missing sample fails the tests that need it.
 needs_simpleskin = pytest.mark.skipif(
-    not SIMPLESKIN.exists(), reason=f"real glTF sample not present ({SIMPLESKIN})"
+    not SIMPLESKIN.exists() and not os.environ.get("CI"),
+    reason=f"real glTF sample not present ({SIMPLESKIN})",
 )
-needs_gbot = pytest.mark.skipif(not GBOT.exists(), reason=f"real Godot sample not present ({GBOT})")
+needs_gbot = pytest.mark.skipif(
+    not GBOT.exists() and not os.environ.get("CI"), reason=f"real Godot sample not present ({GBOT})"
+)
 
 
 # ---------------------------------------------------------------------------
@@ -854,9 +859,7 @@ def test_tscn_without_skeleton_is_refused(tmp_path):
     ],
 )
 def test_compare_runs_on_the_real_imports(tmp_path, source, animation):
-    path = REALDATA / source
-    if not path.exists():
-        pytest.skip(f"real sample not present ({path})")
+    path = real_sample(REALDATA / source)
     imported = tmp_path / "imported"
     runner = CliRunner()
     result = runner.invoke(cli, ["import", str(path), "-o", str(imported)])
