@@ -591,7 +591,10 @@ def _import_cli(src, out, capsys):
     return exc.value.code, capsys.readouterr().err.splitlines()
 
 
-SUPPORTED = "glTF 2.0 JSON (.gltf), glTF 2.0 binary (.glb), Godot 4 text scene (.tscn)"
+SUPPORTED = (
+    "glTF 2.0 JSON (.gltf), glTF 2.0 binary (.glb), Godot text scene (.tscn), "
+    "DragonBones JSON (_ske.json)"
+)
 
 
 @pytest.mark.parametrize("content", ['{"name": "not a rig"}', "[1, 2]", "hello", ""])
@@ -605,34 +608,26 @@ def test_unknown_file_lists_the_formats(tmp_path, capsys, content):
     assert not (tmp_path / "o").exists()
 
 
-def _dragonbones():
-    return {"frameRate": 24, "name": "Dragon", "version": "5.5", "armature": [{"name": "a"}]}
-
-
 def _spine():
     return {"skeleton": {"spine": "4.1.17"}, "bones": [{"name": "root"}], "slots": []}
 
 
-@pytest.mark.parametrize(
-    "doc, name", [(_dragonbones(), "DragonBones JSON"), (_spine(), "Spine JSON")]
-)
 @pytest.mark.parametrize("filename", ["hero.json", "hero.gltf"])
-def test_recognised_but_unsupported_formats_are_refused_by_name(
-    tmp_path, capsys, doc, name, filename
-):
+def test_recognised_but_unsupported_formats_are_refused_by_name(tmp_path, capsys, filename):
     src = tmp_path / filename
-    src.write_text(json.dumps(doc))
+    src.write_text(json.dumps(_spine()))
     status, err = _import_cli(src, tmp_path / "o", capsys)
     assert status == 2
-    assert err == [f"ccm: {src}: {name} is not supported yet; ccm imports {SUPPORTED}"]
+    assert err == [f"ccm: {src}: Spine JSON is not supported yet; ccm imports {SUPPORTED}"]
     assert not (tmp_path / "o").exists()
 
 
-def test_real_dragonbones_files_are_refused_by_name(tmp_path):
-    found = sorted(realdata("dragonbones").glob("*_ske.json"))
-    for src in found:
-        with pytest.raises(FormatError, match=r"_ske\.json: DragonBones JSON is not supported"):
-            import_file(src)
+@pytest.mark.parametrize("filename", ["hero.json", "hero.gltf"])
+def test_dragonbones_is_told_by_its_content(tmp_path, filename):
+    src = tmp_path / filename
+    src.write_text(json.dumps({"frameRate": 24, "version": "5.5", "armature": [{"name": "a"}]}))
+    with pytest.raises(InputError, match=r"armature\[0\]\.bone: the armature has no bones"):
+        import_file(src)
 
 
 def test_detection_is_by_content_not_extension(tmp_path):
@@ -664,11 +659,11 @@ def test_every_registered_importer_has_a_name_extensions_and_a_detector():
     assert len(importers()) == len(IMPORTERS)
     for imp in importers():
         assert isinstance(imp, Importer) and imp.name and callable(imp.detect)
-        assert imp.extensions and all(e.startswith(".") and e == e.lower() for e in imp.extensions)
-    assert [imp.name for imp in importers() if imp.load is None] == [
-        "DragonBones JSON",
-        "Spine JSON",
-    ]
+        assert imp.extensions and all(
+            e.endswith((".gltf", ".glb", ".tscn", ".json")) and e == e.lower()
+            for e in imp.extensions
+        )
+    assert [imp.name for imp in importers() if imp.load is None] == ["Spine JSON"]
 
 
 def test_write_refuses_to_overwrite_source(tmp_path):
@@ -881,3 +876,115 @@ def test_compare_runs_on_the_real_imports(tmp_path, source, animation):
     for method in ("lbs", "psd", "ccm", "dqs"):
         assert len(list((out / method).glob("frame_*.csv"))) == 12
     assert len(list((out / "compare").glob("frame_*.png"))) == 12
+
+
+# ---------------------------------------------------------------------------
+# The same gBot in other save versions: Godot 4.0 (NodePath bone paths,
+# ``anims/NAME``, ``loop = true``) and Godot 3 (Pool*Array values).
+
+GBOT_40 = REALDATA / "godot-gbot-4.0" / "player.tscn"
+GBOT_3 = REALDATA / "godot-gbot-3.x" / "player.tscn"
+GBOT_ANIMATIONS = ["fall", "fly", "idle", "jump", "land", "land_hard", "run", "walk"]
+
+
+def real_sample(path: Path) -> Path:
+    """A real sample: skipped when absent outside CI, a failure in CI."""
+    if not path.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"real sample missing in CI: {path}")
+        pytest.skip(f"real sample not present ({path})")
+    return path
+
+
+def _frames(result, name):
+    return pipeline_lbs(result.rig, result.animations[name])
+
+
+@pytest.mark.parametrize("other", [GBOT_40, GBOT_3], ids=["godot-4.0", "godot-3"])
+def test_gbot_saved_by_other_versions_gives_the_same_frames(other):
+    base = import_file(real_sample(GBOT))
+    got = import_file(real_sample(other))
+    assert sorted(got.animations) == GBOT_ANIMATIONS
+    assert [p["name"] for p in got.rig["parts"]] == [p["name"] for p in base.rig["parts"]]
+    # Every vertex is skinned: the NodePath("Hip") paths name the bones.
+    assert all("static" not in w for p in got.rig["parts"] for w in p["weights"])
+    for b, o in zip(base.rig["bones"], got.rig["bones"], strict=True):
+        assert {k: v for k, v in b.items() if k != "length"} == {
+            k: v for k, v in o.items() if k != "length"
+        }
+    for name in GBOT_ANIMATIONS:
+        anim = got.animations[name]
+        if name == "fall":
+            # These saves keep Hip at y = -18.5221 (its rest: -11), and "fall"
+            # leaves Hip's position alone (its track has no keys), so ccm keys
+            # the saved position, 7.5221 up; the newer save has Hip at rest.
+            hip = anim["tracks"]["Hip"]
+            assert hip.pop("translation") == [{"t": 0.0, "value": [0.0, 7.5221]}]
+            assert "translation" not in base.animations[name]["tracks"]["Hip"]
+        assert anim == {**base.animations[name], "note": anim["note"]}, name
+        assert np.max(np.abs(_frames(got, name) - _frames(base, name))) < 1e-9, name
+
+
+def test_gbot_4_0_warns_of_what_it_drops():
+    result = import_file(real_sample(GBOT_40))
+    assert result.warnings == [
+        "textures and UVs dropped (ccm fills parts with flat colours): 'RightArm', 'RightLeg', "
+        "'Body', 'LeftLeg', 'Head', 'Chin', 'LeftArm'"
+    ]
+    assert "Godot 4 scene" in result.rig["note"] and "scene order" in result.rig["note"]
+    assert "Godot 3 scene" in import_file(real_sample(GBOT_3)).rig["note"]
+
+
+def _tiny_variant(tmp_path, old, new, name="variant.tscn"):
+    text = TINY_TSCN.read_text()
+    assert old in text
+    path = tmp_path / name
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_nodepath_bone_paths_are_read(tmp_path):
+    src = _tiny_variant(tmp_path, 'bones = ["upper", ', 'bones = [NodePath("upper"), ')
+    src.write_text(src.read_text().replace('"upper/lower", ', 'NodePath("upper/lower"), '))
+    assert import_file(src).rig["parts"] == import_file(TINY_TSCN).rig["parts"]
+
+
+def test_polygon_bound_to_no_bone_is_an_error(tmp_path):
+    src = _tiny_variant(tmp_path, 'bones = ["upper", ', 'bones = ["Upper", ')
+    src.write_text(src.read_text().replace('"upper/lower", ', '"Upper/lower", '))
+    with pytest.raises(
+        InputError,
+        match=r"Polygon2D 'Strip' is skinned to the skeleton but none "
+        r"of its 8 vertices has a bone weight \(its bone paths: 'Upper', "
+        r"'Upper/lower'\)",
+    ):
+        import_file(src)
+
+
+def test_draw_order_settings_and_names_with_newlines_are_warned_on_one_line(tmp_path):
+    src = _tiny_variant(
+        tmp_path,
+        "internal_vertex_count = 2",
+        "internal_vertex_count = 2\nz_index = 3\n\n"
+        '[node name="a\\nb" type="Polygon2D" parent="Rig"]',
+    )
+    result = import_file(src)
+    assert all("\n" not in w for w in result.warnings)
+    assert "Polygon2D 'a\\nb' is not skinned to the skeleton; skipped" in result.warnings
+    assert any(
+        w.startswith("draw order settings (z_index") and "'Rig/Strip'" in w for w in result.warnings
+    )
+
+
+def test_godot3_cubic_tracks_are_refused(tmp_path):
+    src = _tiny_variant(
+        tmp_path, "[gd_scene load_steps=4 format=3", "[gd_scene load_steps=4 format=2"
+    )
+    text = src.read_text().replace("PackedFloat32Array", "PoolRealArray")
+    src.write_text(text.replace("tracks/0/interp = 1", "tracks/0/interp = 2"))
+    with pytest.raises(
+        InputError,
+        match=r"track 0 \('Rig/Skeleton2D/upper:rotation_degrees'\): "
+        "Godot 3 cubic interpolation is not imported",
+    ):
+        import_file(src)

@@ -312,7 +312,7 @@ def test_unknown_and_unsupported_sources(tmp_path):
     assert_refused(tmp_path, src, r"unknown file format; ccm imports glTF 2\.0 JSON \(\.gltf\), ")
     src = tmp_path / "hero_ske.json"
     src.write_text(json.dumps({"version": "5.5", "frameRate": 24, "armature": []}))
-    assert_refused(tmp_path, src, r"DragonBones JSON is not supported yet; ccm imports glTF")
+    assert_refused(tmp_path, src, r"armature: no armature in the file")
     src = tmp_path / "hero.json"
     src.write_text(json.dumps({"skeleton": {"spine": "4.2"}, "bones": []}))
     assert_refused(tmp_path, src, r"Spine JSON is not supported yet; ccm imports glTF")

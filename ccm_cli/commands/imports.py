@@ -33,11 +33,16 @@ from ccm_cli.importers import import_file, write_result
     is_flag=True,
     help="Also suggest control clusters and samples for the rig's joints, as `ccm suggest` does.",
 )
-def command(source, out_dir, animation, fps, suggest):
-    """Import a glTF skin (.gltf, .glb) or a Godot Skeleton2D scene (.tscn) as a
-    ccm rig and one animation file per animation. What ccm cannot represent is
-    reported as warnings on stderr."""
-    result = import_file(source, animation=animation, fps=fps)
+@click.option(
+    "--armature",
+    default=None,
+    help="DragonBones: import this armature (a file with several needs it).",
+)
+def command(source, out_dir, animation, fps, suggest, armature):
+    """Import a glTF skin (.gltf, .glb), a Godot Skeleton2D scene (.tscn) or a
+    DragonBones armature (_ske.json) as a ccm rig and one animation file per
+    animation. What ccm cannot represent is reported as warnings on stderr."""
+    result = import_file(source, animation=animation, fps=fps, armature=armature)
     for line in result.warnings:
         warn(line)
     suggested = []
