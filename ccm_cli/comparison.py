@@ -1,4 +1,4 @@
-"""What `ccm compare` adds to a run of several method specs (SPEC §5, §7):
+"""What `ccm compare` adds to a run of several method specs (the README's Commands, §7):
 the side-by-side (or overlaid) compare frames ``OUT/compare/``, drawn by the
 run beside the methods' own in the same render workers; the metrics, per chunk
 and without holding frames; and at the end ``OUT/compare.gif`` (``--gif``:

@@ -1,4 +1,4 @@
-"""Keyframe sampling (SPEC §4): a key's curve shapes the interval from that key
+"""Keyframe sampling (the README's Formats): a key's curve shapes the interval from that key
 to the next — linear, step, or a cubic Bézier easing with CSS ``cubic-bezier``
 meaning; before the first key and after the last the value holds."""
 

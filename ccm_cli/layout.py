@@ -2,7 +2,7 @@
 
 Every method returns positions of shape ``(F, n, 2)`` for all vertices of all
 parts: parts in rig order, within a part the outline vertices first, then the
-interior ones (the vertex CSV order of SPEC §5). `PartLayout` says where each
+interior ones (the vertex CSV order of the README's Commands). `PartLayout` says where each
 part lives in that array; `kinds` says what role each vertex plays, for drawing.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 RIGID = 0  #: an outline vertex bound to one bone (fixed, moved by LBS)
 FREE = 1  #: an outline vertex placed on the cardinal spline by CCM
 CLUSTER = 2  #: a control-cluster vertex (fixed, corrected by samples)
-INTERIOR = 3  #: an interior mesh vertex (SPEC §6)
+INTERIOR = 3  #: an interior mesh vertex (docs/method.md §7.4)
 
 
 @dataclass(frozen=True)

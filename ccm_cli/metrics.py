@@ -1,4 +1,4 @@
-"""Quality metrics of deformed frames (SPEC §7), for `ccm compare`.
+"""Quality metrics of deformed frames (docs/method.md §10), for `ccm compare`.
 
 Per frame, for the positions one method gives: the summed unsigned outline
 area and perimeter of the parts relative to the bind pose, whether every part's
@@ -153,7 +153,7 @@ class Metrics:
         """Which named poses (with sample targets) each frame is at, (F, P) bool.
 
         Every bone channel within `tol.POSE_MATCH` of the pose's offsets, the
-        channels a pose does not name at their defaults (SPEC §7, literally:
+        channels a pose does not name at their defaults (docs/method.md §10, literally:
         a rotation 360° away is another pose of the animation, not this one).
         """
         out = np.zeros((len(poses), len(self.pose_names)), dtype=bool)

@@ -34,7 +34,7 @@ def _cell(text: str) -> str:
 
 
 class CsvWriter:
-    """Vertex CSVs (SPEC §5): ``part,vertex,x,y``, shortest round-trip floats.
+    """Vertex CSVs (the README's Commands): ``part,vertex,x,y``, shortest round-trip floats.
 
     The rows are one %-format template made once per rig, so a frame is
     encoded by a single formatting call (``%r`` is ``repr``, the shortest

@@ -3,7 +3,7 @@ overlaid) in one frame, an animated GIF of those frames, and the metrics
 plotted over time.
 
 A side-by-side frame (`SideBySide`) is one `render.FrameRenderer` frame per
-method, each drawn into the union of the methods' view boxes (SPEC §5), so the
+method, each drawn into the union of the methods' view boxes (the README's Commands), so the
 panels share one scale, laid next to one another with a thin rule between:
 the same picture ``ccm deform`` draws, at the same cost a panel (~5 ms at
 512 px), and picklable, so compare frames are drawn by the render workers

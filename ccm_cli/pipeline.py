@@ -43,12 +43,12 @@ MATRIX_BLOCK_BONE_FRAMES = 1 << 18
 
 
 def frame_count(anim) -> int:
-    """``floor(duration * fps + 0.5) + 1`` frames (SPEC §4)."""
+    """``floor(duration * fps + 0.5) + 1`` frames (the README's Formats)."""
     return math.floor(anim.duration * anim.fps + 0.5) + 1
 
 
 class Animator:
-    """Samples an animation's tracks at frames, as pose offsets (SPEC §2)."""
+    """Samples an animation's tracks at frames, as pose offsets (docs/method.md §1)."""
 
     def __init__(self, rig: RigData, anim):
         self.bones = rig.skeleton.n

@@ -4,7 +4,7 @@ A frame shows every part's outline (filled, by its ``triangles`` when it has
 them, and stroked), the bones as head-to-tail segments with a dot at the head,
 and the outline vertices by role (`layout.CLUSTER` filled squares, `layout.FREE`
 hollow circles, `layout.RIGID` small dots; interior vertices are not marked).
-Rig coordinates are y-up; both outputs map a method's view box (SPEC §5: one
+Rig coordinates are y-up; both outputs map a method's view box (the README's Commands: one
 box for every frame of a method) into the image with one uniform scale, the box
 centred, so the SVG and the PNG show the same picture at the same place.
 

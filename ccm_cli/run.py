@@ -3,7 +3,7 @@ inputs, checks every frame, then writes.
 
 A run makes two passes over the animation. The first evaluates the frames of
 every method, checking preconditions and finiteness and gathering the view box
-(SPEC §5: computed from every frame, also under ``--frames``); nothing is
+(the README's Commands: computed from every frame, also under ``--frames``); nothing is
 written until it has passed, so an error in frame 900 leaves no output. The
 second pass evaluates the chosen frames again and draws them: evaluating twice
 keeps memory bounded where holding all frames would not.
@@ -136,7 +136,7 @@ class Options:
     resume : keep the frames an interrupted run of the same inputs wrote
     overwrite : replace another run's files in ``out`` (those its manifest lists)
     view : (x0, y0, x1, y1) pinning every frame's view box, or None to fit it
-        to the animation (SPEC §5)
+        to the animation (the README's Commands)
     markers : draw vertex markers (where the outline is not too dense for them)
     """
 

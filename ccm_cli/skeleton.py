@@ -1,4 +1,4 @@
-"""The bone hierarchy: poses (offsets from the bind values, SPEC §2) to world
+"""The bone hierarchy: poses (offsets from the bind values, docs/method.md §1) to world
 matrices for many frames at once."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Closed cardinal splines through a part's fixed vertices: the math CCM's free
-vertices run on (SPEC §3 "CCM free vertices: cardinal spline" and "Degenerate
+vertices run on (docs/method.md "CCM free vertices: cardinal spline" and "Degenerate
 cases"; the paper's section on cardinal splines).
 
 Knots ``t_{i+1} = t_i + |P_{i+1} - P_i|^alpha`` (alpha 1 chord length, the

@@ -1,5 +1,5 @@
 """Suggested control clusters and cluster samples for rigs that arrive without
-them (SPEC §3.2, `ccm suggest` and `ccm import --suggest`).
+them (docs/suggest.md, `ccm suggest` and `ccm import --suggest`).
 
 Every imported rig has no clusters, and CCM without clusters puts a joint's
 free vertices on a spline through its rigid vertices only, which can lose half
@@ -32,7 +32,7 @@ from ccm_cli.skeleton import Poses
 
 #: Default bend of the two sample poses, degrees (`--angle`).
 DEFAULT_ANGLE = 90.0
-#: The largest bend a suggested sample may have, degrees (SPEC §3.2: |φ| ≤ 150°).
+#: The largest bend a suggested sample may have, degrees (docs/suggest.md: |φ| ≤ 150°).
 MAX_BEND = 150.0
 #: With an animation, a side it bends a joint by less than this (degrees) gets no sample.
 MIN_ANIM_BEND = 15.0
@@ -168,7 +168,7 @@ def round_bend(
     child_linear: np.ndarray,
 ) -> np.ndarray:
     """Positions of a cluster's vertices in a round bend that keeps the joint's
-    cross-section (SPEC §3.2).
+    cross-section (docs/suggest.md).
 
     The limb's centreline bends on a fillet of radius w (the mean lateral
     offset ``|cross(u, v0 - J)|`` of the points: the half-width) tangent to
@@ -321,7 +321,7 @@ def suggest(
     file: str = "rig.json",
 ) -> tuple[dict, Report]:
     """Propose control clusters and cluster samples for every joint band that
-    has none (SPEC §3.2).
+    has none (docs/suggest.md).
 
     Parameters
     ----------
@@ -410,7 +410,7 @@ def suggest(
                 if abs(bend) > MAX_BEND:
                     raise InputError(
                         f"{where}: a sample bend of {num(bend)} degrees; expected at most "
-                        f"{num(MAX_BEND)} (SPEC §3.2)",
+                        f"{num(MAX_BEND)} (docs/suggest.md)",
                         file=file,
                         path=f"parts[{p}]",
                     )
@@ -426,7 +426,8 @@ def suggest(
                 if abs(phi) > MAX_BEND + tol.BEND_LIMIT:
                     raise InputError(
                         f"{where}: rotating {joint_name!r} by {num(bend)} degrees bends the limb "
-                        f"by {num(round(phi, 6))}; expected at most {num(MAX_BEND)} (SPEC §3.2)",
+                        f"by {num(round(phi, 6))}; expected at most {num(MAX_BEND)} "
+                        "(docs/suggest.md)",
                         file=file,
                         path=f"parts[{p}]",
                     )

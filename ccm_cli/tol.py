@@ -1,6 +1,6 @@
 """Tolerances, in one place (as trimesh's `constants.tol`)."""
 
-#: Weights must sum to 1 within this (SPEC §3).
+#: Weights must sum to 1 within this (docs/method.md).
 WEIGHT_SUM = 1e-6
 #: A vertex is rigid (fixed) when one weight is at least 1 - RIGID.
 RIGID = 1e-9

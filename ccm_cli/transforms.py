@@ -1,5 +1,5 @@
 """2D affine transforms as 3x3 homogeneous matrices acting on column vectors
-(SPEC §2): ``L = T(x, y) · R(rotation) · S(sx, sy)``, rotation in degrees,
+(docs/method.md §1): ``L = T(x, y) · R(rotation) · S(sx, sy)``, rotation in degrees,
 counter-clockwise, y up. Every function is batched over leading axes."""
 
 from __future__ import annotations

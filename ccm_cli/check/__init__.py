@@ -1,4 +1,4 @@
-"""The library behind ``ccm check BASELINE_DIR OUTPUT_DIR`` (SPEC §5): is an
+"""The library behind ``ccm check BASELINE_DIR OUTPUT_DIR`` (the README's Commands): is an
 output tree the same as a baseline tree, within tolerances, file by file?
 
 `compare` holds the comparators of each file kind (`Tolerance`, `Comparison`),

@@ -1,5 +1,5 @@
 """Comparing two versions of one file by what it means, not by its bytes
-(SPEC §5, ``ccm check``).
+(the README's Commands, ``ccm check``).
 
 Vertex CSVs and ``.npy`` arrays by the Euclidean distance each vertex moved
 (absolute ``tol`` plus relative ``rtol`` per coordinate, as ``numpy.isclose``);

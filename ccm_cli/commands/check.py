@@ -1,5 +1,5 @@
 """`ccm check BASELINE_DIR OUTPUT_DIR`: regression of rendered frames for CI
-(SPEC §5). The comparisons live in `ccm_cli.check`; this module parses the
+(the README's Commands). The comparisons live in `ccm_cli.check`; this module parses the
 options, prints the table and turns the outcome into the exit status:
 0 all match, 1 something differs, 2 bad input (via `CcmError` in `cli.main`)."""
 

@@ -1,5 +1,5 @@
 """`ccm compare RIG ANIM --methods ...`: several method specs over one
-animation, side by side, with quality metrics (SPEC §5, §7); one call into
+animation, side by side, with quality metrics (the README's Commands, §7); one call into
 `comparison.compare`."""
 
 from __future__ import annotations

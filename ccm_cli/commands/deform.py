@@ -36,7 +36,7 @@ def command(rig, anim, spec, html, gif, **given):
 
     Writes OUT/<label>/frame_NNNNN.svg|png|csv (and vertices.npy), where the
     label is the method spec with ':' as '_' and '=' as '-', and
-    OUT/manifest.json listing every file with its sha256; with --html
+    OUT/manifest.json listing every file with its digest; with --html
     OUT/index.html, with --gif OUT/<label>/animation.gif (a --frames A:B
     shard: index_AAAAA-BBBBB.html, animation_AAAAA-BBBBB.gif).
     """

@@ -1,5 +1,5 @@
 """`ccm suggest RIG -o OUT.rig.json`: propose control clusters and cluster
-samples for the joints of a rig that has none (SPEC §3.2; the work is in
+samples for the joints of a rig that has none (docs/suggest.md; the work is in
 `ccm_cli.suggest`, the writing in `write_rig`)."""
 
 from __future__ import annotations

@@ -5,9 +5,9 @@ A glTF runtime skins a vertex (the Khronos skinning formula, mesh node at the
 identity) as ``v' = Σ_k w_k G_jk IBM_jk (v0 + Σ_t a_t T_t)``: at most four
 (joint, weight) pairs per vertex, joints' global matrices ``G`` composed from
 their nodes' translation, rotation and scale (``G = G_parent · T R S``, as
-ccm's ``W = W_parent · L``, SPEC §2), morph targets ``T_t`` added in rest
+ccm's ``W = W_parent · L``, docs/method.md §1), morph targets ``T_t`` added in rest
 space with the animation's weights ``a_t``. So a method's correction over LBS
-is stored as the rest-space displacement of PSD (Lewis 2000; SPEC §3)::
+is stored as the rest-space displacement of PSD (Lewis 2000; docs/method.md)::
 
     δ = M(W)⁻¹ v' − v0,    M(W) = Σ_k w_k G_jk IBM_jk
 

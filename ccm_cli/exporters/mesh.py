@@ -1,4 +1,4 @@
-"""Triangles for every part: the rig's own (SPEC §6), else a constrained
+"""Triangles for every part: the rig's own (docs/method.md §7.4), else a constrained
 Delaunay triangulation of its outline by GEOS (`shapely.constrained_delaunay_triangles`).
 
 GEOS keeps every outline vertex, collinear ones included (an outline's

@@ -1,4 +1,4 @@
-"""Rig and animation files (SPEC §4): the models and their JSON Schema
+"""Rig and animation files (the README's Formats): the models and their JSON Schema
 (`models`), reading and validating files (`load`), and the checks beyond the
 shape of each field (`semantics`).
 

@@ -1,4 +1,4 @@
-"""Reading rig and animation files (SPEC §4): strict JSON, limits, and every
+"""Reading rig and animation files (the README's Formats): strict JSON, limits, and every
 finding worded with the file and a JSON path.
 
 Validation happens here, once, at the boundary; the engine trusts what the

@@ -392,6 +392,8 @@ def schema_text(schema: dict) -> str:
 
 def write_schemas(directory: Path = SCHEMA_DIR) -> None:
     """Regenerate the shipped schema files."""
-    directory.mkdir(parents=True, exist_ok=True)
-    (directory / RIG_SCHEMA_FILE.name).write_text(schema_text(rig_schema()), encoding="utf-8")
-    (directory / ANIM_SCHEMA_FILE.name).write_text(schema_text(anim_schema()), encoding="utf-8")
+    from ccm_cli import files
+
+    files.make_folder(directory)
+    files.atomic_write(directory / RIG_SCHEMA_FILE.name, schema_text(rig_schema()).encode())
+    files.atomic_write(directory / ANIM_SCHEMA_FILE.name, schema_text(anim_schema()).encode())

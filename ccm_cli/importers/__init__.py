@@ -1,4 +1,4 @@
-"""Importers: rigs and animations from engines, as ccm files (SPEC §4, §6).
+"""Importers: rigs and animations from engines, as ccm files (the README's Formats, §6).
 
 Each source format is a module of this package defining ``IMPORTER``, an
 `Importer`: its name, its file extensions, a detector that looks at the

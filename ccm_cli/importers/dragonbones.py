@@ -3,7 +3,7 @@ slots' image and mesh displays as parts, and its animations' bone timelines.
 
 The runtime's arithmetic is `dbruntime` (DragonBonesJS, read closely): each
 animation is evaluated there frame by frame, and the ccm rig is built so that
-ccm's LBS (SPEC §3, ``Σ w_j W_j B_j⁻¹ v0``) reproduces the runtime's vertices.
+ccm's LBS (docs/method.md, ``Σ w_j W_j B_j⁻¹ v0``) reproduces the runtime's vertices.
 
 - Frames. DragonBones' y axis points down and its rotations turn clockwise on
   screen; ccm's y points up, its rotations turn counter-clockwise. Every point
@@ -42,7 +42,7 @@ ccm's LBS (SPEC §3, ``Σ w_j W_j B_j⁻¹ v0``) reproduces the runtime's vertic
   vertices; a difference above `tol.DB_MATCH` of the rig's size is reported
   with its worst value and where it is. The one expected difference: files
   round weights (to 1e-5), the runtime uses them as they are, ccm divides
-  them by their sum (SPEC §3).
+  them by their sum (docs/method.md).
 
 Several armatures in one file: ``--armature NAME`` picks one; without it the
 import is refused, naming them (one rig per import keeps file names and

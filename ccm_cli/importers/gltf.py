@@ -3,7 +3,7 @@ the joints' animation channels as ccm tracks.
 
 glTF skins a vertex ``v`` (mesh space) as ``Σ w_j inv(G_mesh) G_j IBM_j v``
 (the Khronos skinning formula, G the nodes' global matrices, IBM the inverse
-bind matrices). ccm skins as ``Σ w_j W_j B_j⁻¹ v`` (SPEC §3) in a plane. So
+bind matrices). ccm skins as ``Σ w_j W_j B_j⁻¹ v`` (docs/method.md) in a plane. So
 the ccm plane is the mesh's plane in mesh space (an orthonormal basis ``u, v,
 n``, ``n`` the side the triangles face), the bind matrices are ``B_j =
 inv(IBM_j)`` and the posed ones ``W_j = inv(G_mesh) G_j``, both seen in that
@@ -15,7 +15,7 @@ exporter used. ``C_j`` cancels in ``W_j B_j⁻¹``, so the skinning is exact.
 ccm's bones carry local values ``T R S`` relative to the parent joint; the
 bind values come from ``inv(B_parent) B_j`` and every key of the animation is
 the posed local transform, decomposed the same way, minus (rotation,
-translation) or divided by (scale) the bind values (SPEC §2). A planar joint
+translation) or divided by (scale) the bind values (docs/method.md §1). A planar joint
 rotation maps to an angle that is linear in the slerp parameter, so LINEAR
 rotation keys stay linear (unwrapped the short way, as slerp goes); LINEAR
 translation and scale are affine images of glTF's; STEP stays step;

@@ -7,7 +7,7 @@ Godot skins a Polygon2D vertex in the skeleton's space: each bone contributes
 ``pose_j · inv(rest_j)`` (both accumulated down the bone tree, ``rest`` the
 Bone2D's rest transform), weighted by the vertex's four largest bone weights
 normalized to sum 1 (Polygon2D's own rule; a vertex with no weight is not
-skinned). That is ccm's LBS (SPEC §3) with the rest transforms as the bind
+skinned). That is ccm's LBS (docs/method.md) with the rest transforms as the bind
 pose, so the ccm rig lives in skeleton space with the polygon's vertices
 (``polygon`` + ``offset``) brought there. Godot's y axis points down, ccm's up:
 every point and translation is mirrored in y, which negates rotations and

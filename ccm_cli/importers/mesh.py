@@ -1,6 +1,6 @@
 """Shared pieces of the importers: 2D transforms and their decomposition into
-ccm's bone values (SPEC §2, ``T · R · S``), triangle-mesh topology (the
-boundary loop that becomes a part's outline, SPEC §6), ear clipping, weight
+ccm's bone values (docs/method.md §1, ``T · R · S``), triangle-mesh topology (the
+boundary loop that becomes a part's outline, docs/method.md §7.4), ear clipping, weight
 normalization, names and the rounding that keeps the written files stable.
 
 Everything here is plain numpy on arrays; the format readers sit around it.
