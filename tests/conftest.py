@@ -24,6 +24,10 @@ SLOW_MODULES = {
     "test_import_hardening",
     "test_hardening",
     "test_startup",
+    "test_batch",
+    "test_pages",
+    "test_export",
+    "test_dragonbones",
 }
 
 
@@ -40,6 +44,9 @@ SLOW_TESTS = {
     "test_compare_frames_drawn_by_workers_are_the_in_process_ones",
     "test_jobs_1_and_2_write_identical_files",
     "test_gbot_every_animation_is_valid",
+    "test_resume_draws_the_missing_compare_frames_only",
+    "test_deform_and_compare_warn_once_per_part_without_clusters",
+    "test_quiet_prints_nothing_on_stderr",
 }
 
 
