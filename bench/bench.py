@@ -80,15 +80,7 @@ def engine_rate(rig, animator, spec, repeats):
     """Best vertex-frames/s over ``repeats`` full passes (the machine is shared),
     after one untimed pass: building the method and the buffers kept between
     chunks is start-up."""
-    method = pipeline.parse_spec(spec).build(rig)
-    evaluator = pipeline.Evaluator(rig, animator, [method])
-    times = []
-    for _ in range(repeats + 1):
-        t = time.perf_counter()
-        for _chunk in evaluator.run():
-            pass
-        times.append(time.perf_counter() - t)
-    return rig.n * animator.count / min(times[1:])
+    return method_rate(rig, animator, pipeline.parse_spec(spec).build(rig), repeats)
 
 
 def pass_seconds(evaluator):

@@ -202,3 +202,23 @@ def at_pose(rig: dict, pose: dict, spec: str) -> np.ndarray:
         poses.scale[0, b] = ch.get("scale", (1, 1))
     method = parse_spec(spec).build(data)
     return method.evaluate(Chunk(data, poses, np.array([0])))[0]
+
+
+class CliMain:
+    """A click-invokable wrapper around `ccm_cli.cli.main`, so that
+    `CliRunner` sees the exit statuses the console script gives."""
+
+    name = "ccm"
+
+    def main(self, args=None, prog_name=None, **extra):
+        from ccm_cli.cli import main
+
+        main(list(args))
+
+
+def run_ccm(*args) -> tuple[int, str]:
+    """``ccm args`` in this process, as the console script runs it: (exit status, stderr)."""
+    from click.testing import CliRunner
+
+    result = CliRunner().invoke(CliMain(), [str(a) for a in args], catch_exceptions=False)
+    return result.exit_code, result.stderr

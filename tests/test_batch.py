@@ -18,11 +18,9 @@ import time
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
-from conftest import BEND_ANIM, ROOT, anim_for, strip_rig, write_json
+from conftest import BEND_ANIM, ROOT, anim_for, run_ccm, strip_rig, write_json
 
 from ccm_cli.batch import jobsfile, schedulers, tasks
-from ccm_cli.cli import main
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX processes")
 
@@ -32,17 +30,7 @@ WAVE = {"lower": {"rotation": [{"t": 0, "value": 0}, {"t": 1.5, "value": -60}]}}
 PATIENCE = 240
 
 
-class _Main:
-    name = "ccm"
-
-    def main(self, args=None, prog_name=None, **extra):
-        main(list(args))
-
-
-def ccm(*args) -> tuple[int, str]:
-    """Run ``ccm`` in this process as the console script does: (status, stderr)."""
-    result = CliRunner().invoke(_Main(), [str(a) for a in args], catch_exceptions=False)
-    return result.exit_code, result.stderr
+ccm = run_ccm
 
 
 def ccm_process(*args, timeout=PATIENCE) -> subprocess.CompletedProcess:

@@ -13,24 +13,11 @@ import time
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
-from conftest import BEND_ANIM, ROOT, anim_for, strip_rig, write_json
+from conftest import BEND_ANIM, ROOT, anim_for, run_ccm, strip_rig, write_json
 
 from ccm_cli import files
-from ccm_cli.cli import main
 
-
-class _Main:
-    name = "ccm"
-
-    def main(self, args=None, prog_name=None, **extra):
-        main(list(args))
-
-
-def ccm(*args) -> tuple[int, str]:
-    """``ccm args`` in this process: (exit status, stderr)."""
-    result = CliRunner().invoke(_Main(), [str(a) for a in args], catch_exceptions=False)
-    return result.exit_code, result.stderr
+ccm = run_ccm
 
 
 @pytest.fixture
