@@ -198,15 +198,13 @@ def read_regular(
     """
     hint = f"; {advice}" if advice else ""
     file = os.fsdecode(path)
-    flags = os.O_RDONLY | _NONBLOCK | _CLOEXEC | (0 if follow else _NOFOLLOW)
     try:
-        fd = os.open(path, flags)
+        fd, info = _open_nonblocking(path, follow=follow)
     except OSError as exc:
         if exc.errno == errno.ELOOP and not follow:
             raise error("is a symlink; expected a regular file", file=file) from None
         raise error(f"cannot read file: {exc.strerror or exc}", file=file) from None
     try:
-        info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
             kind = describe_mode(info.st_mode)
             raise error(f"cannot read {kind}; expected a regular file", file=file)
@@ -225,6 +223,19 @@ def read_regular(
     if limit is not None and len(data) > limit:
         raise error(f"file grew past the limit of {limit / 1e6:g} MB while read{hint}", file=file)
     return data
+
+
+def _open_nonblocking(path, *, follow: bool):
+    """``(fd, fstat)`` of ``path`` opened for reading without blocking, so a
+    FIFO opens at once and its mode can be refused before a byte is read.
+    ``follow=False`` refuses a symlink (``ELOOP``). Raises OSError."""
+    flags = os.O_RDONLY | _NONBLOCK | _CLOEXEC | (0 if follow else _NOFOLLOW)
+    fd = os.open(path, flags)
+    try:
+        return fd, os.fstat(fd)
+    except OSError:
+        os.close(fd)
+        raise
 
 
 def describe_mode(mode: int) -> str:
@@ -264,11 +275,10 @@ def digest(path, hasher) -> str:
     hashlib-like object), read in blocks (a FIFO or device is an
     `OutputError`: ccm hashes only files it wrote or kept)."""
     try:
-        fd = os.open(path, os.O_RDONLY | _NONBLOCK | _NOFOLLOW | _CLOEXEC)
+        fd, info = _open_nonblocking(path, follow=False)
     except OSError as exc:
         raise OutputError(f"cannot read back: {_reason(exc)}", file=str(path)) from None
     try:
-        info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
             raise OutputError(
                 f"is {describe_mode(info.st_mode)}; expected a file ccm wrote", file=str(path)

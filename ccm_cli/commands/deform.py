@@ -6,19 +6,20 @@ from __future__ import annotations
 import click
 
 from ccm_cli import run as runs
-from ccm_cli.commands.options import note, progress, run_options, run_settings, wrote_line
+from ccm_cli.commands.options import (
+    method_option,
+    note,
+    progress,
+    run_options,
+    run_settings,
+    wrote_line,
+)
 
 
 @click.command("deform")
 @click.argument("rig", type=click.Path(dir_okay=False))
 @click.argument("anim", type=click.Path(dir_okay=False))
-@click.option(
-    "--method",
-    "spec",
-    default="ccm",
-    show_default=True,
-    help="Method spec: lbs, psd, dqs or ccm, with settings such as ccm:tension=0.5.",
-)
+@method_option
 @run_options(size_help="PNG size (longer side, px).")
 @click.option(
     "--html",

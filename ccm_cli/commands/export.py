@@ -6,19 +6,13 @@ from __future__ import annotations
 
 import click
 
-from ccm_cli.commands.options import warn
+from ccm_cli.commands.options import method_option, warn
 
 
 @click.command("export")
 @click.argument("rig", type=click.Path(dir_okay=False))
 @click.argument("anim", type=click.Path(dir_okay=False))
-@click.option(
-    "--method",
-    "spec",
-    default="ccm",
-    show_default=True,
-    help="Method spec: lbs, psd, dqs or ccm, with settings such as ccm:tension=0.5.",
-)
+@method_option
 @click.option(
     "-o", "--out", required=True, help="The .glb file to write (a .gltf file with --gltf)."
 )

@@ -15,6 +15,16 @@ def warn(message: str) -> None:
     click.echo(f"ccm: warning: {message}", err=True)
 
 
+#: ``--method SPEC``: the one method of `deform` and `export`.
+method_option = click.option(
+    "--method",
+    "spec",
+    default="ccm",
+    show_default=True,
+    help="Method spec: lbs, psd, dqs or ccm, with settings such as ccm:tension=0.5.",
+)
+
+
 def check_size(size: int) -> int:
     if not 16 <= size <= 8192:
         raise UsageError(f"--size {size}: expected a PNG size from 16 to 8192 pixels")

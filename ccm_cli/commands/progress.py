@@ -32,7 +32,9 @@ class Progress:
         self.started = time.monotonic()
 
     def warn(self, message: str) -> None:
-        click.echo(f"ccm: warning: {message}", err=True)
+        from ccm_cli.commands.options import warn
+
+        warn(message)
 
     @contextmanager
     def stage(self, label: str, total: int):
