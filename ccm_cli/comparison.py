@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -386,7 +387,7 @@ def merge(rig_path, anim_path, methods: str, options, *, outputs=None, report=No
     specs = runs.parse_methods(methods)
     formats = runs.parse_formats(",".join(options.formats))
     job = runs.Job(str(rig_path), str(anim_path), specs, warn=report.warn)
-    out = runs.Path(options.out)
+    out = Path(options.out)
     whole = manifests.Manifest.for_job(
         out,
         job,
@@ -497,8 +498,7 @@ def _own_errors(job, frames: np.ndarray, joined: list) -> list[np.ndarray]:
 
 
 def _npy_piece(rel: str) -> bool:
-    import re
-
+    """Whether ``rel`` is a method's ``vertices_AAAAA-BBBBB.npy`` shard."""
     return re.fullmatch(r"[^/]+/vertices_\d+-\d+\.npy", rel) is not None
 
 
@@ -514,11 +514,10 @@ def _shards(whole, count: int) -> list:
         if not match or not match.group(1):
             continue
         data = manifests.read(whole.out / name)
-        run = dict(data["run"])
-        frames = tuple(run.pop("frames", ()))
-        if run != {k: v for k, v in whole.run.items() if k != "frames"}:
-            diff = manifests.differences(data["run"], whole.run)
+        diff = manifests.differences(data["run"], whole.run)  # frame ranges aside
+        if diff:
             raise UsageError(f"{name} is a shard of another run ({'; '.join(diff)})")
+        frames = tuple(data["run"].get("frames", ()))
         if not data.get("complete"):
             raise UsageError(f"{name}: that shard did not finish; run it again with --resume")
         found.append((frames, data))

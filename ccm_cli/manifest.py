@@ -103,14 +103,14 @@ def differences(old: dict, new: dict) -> list[str]:
     """What makes run ``new`` another run than ``old`` (their ``run`` dicts),
     frame ranges aside: ``command deform, not compare``..."""
     out = []
-    for key in sorted(set(old) | set(new) - {"frames"}):
-        if key == "frames" or old.get(key) == new.get(key):
+    for key in sorted((set(old) | set(new)) - {"frames"}):
+        if old.get(key) == new.get(key):
             continue
         if key == "inputs":
             for which in ("rig", "anim"):
                 a, b = (old.get("inputs") or {}).get(which), new["inputs"].get(which)
                 if a != b:
-                    name = (a or {}).get("name", "?") if isinstance(a, dict) else "?"
+                    name = a.get("name", "?") if isinstance(a, dict) else "?"
                     same = isinstance(a, dict) and name == b["name"]
                     out.append(
                         f"{which} {b['name']} (changed since)"
