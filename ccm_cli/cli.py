@@ -101,7 +101,16 @@ class _Interrupted(BaseException):
     stderr where the contract promises one."""
 
 
+#: Set once SIGINT has arrived in `main`. An exception that a C extension
+#: made of the interrupt (matplotlib's Agg turns an exception raised in its
+#: Python callbacks into "ValueError: Invalid affine transformation matrix")
+#: is then the interrupt on its way out, not an error of its own.
+_SIGINT_SEEN = False
+
+
 def _on_sigint(signum, frame):
+    global _SIGINT_SEEN
+    _SIGINT_SEEN = True
     raise _Interrupted
 
 
@@ -132,6 +141,8 @@ def _exit_interrupted(signum, frame):
 def main(argv=None, *, restore_sigint: bool = True) -> None:
     """Entry point: run the CLI, turning errors into exit statuses
     (0 ok, 1 differences found by `check`, 2 bad input/usage/I-O, 130 interrupted)."""
+    global _SIGINT_SEEN
+    _SIGINT_SEEN = False
     try:
         previous = signal.signal(signal.SIGINT, _on_sigint)
     except ValueError:  # not the main thread: leave SIGINT to Python
@@ -145,6 +156,8 @@ def main(argv=None, *, restore_sigint: bool = True) -> None:
     except _Interrupted:
         _interrupted()
     except CcmError as exc:
+        if _SIGINT_SEEN:  # e.g. a frame a worker could not finish
+            _interrupted()
         click.echo(f"ccm: {exc}", err=True)
         sys.exit(exc.exit_code)
     except click.exceptions.Exit as exc:
@@ -155,8 +168,14 @@ def main(argv=None, *, restore_sigint: bool = True) -> None:
     except (click.exceptions.Abort, KeyboardInterrupt):
         _interrupted()
     except OSError as exc:
+        if _SIGINT_SEEN:
+            _interrupted()
         click.echo(f"ccm: {exc.filename or ''}: {exc.strerror or exc}", err=True)
         sys.exit(2)
+    except Exception:
+        if _SIGINT_SEEN:
+            _interrupted()
+        raise
     finally:
         if previous is not None and restore_sigint:
             signal.signal(signal.SIGINT, previous)

@@ -147,3 +147,26 @@ def test_an_interrupted_npy_leaves_no_temporary_file(tmp_path):
     writer = output.NpyWriter(tmp_path / "vertices.npy", 4, 3)
     writer.abort()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_interrupt_a_c_extension_turned_into_another_error_still_exits_130(monkeypatch, capsys):
+    # matplotlib's Agg makes a ValueError of an exception raised in its Python
+    # callbacks: the Ctrl-C that raised it must still end the run as one.
+    from ccm_cli import cli
+
+    def interrupted_drawing(**kwargs):
+        try:
+            cli._on_sigint(signal.SIGINT, None)
+        except BaseException:
+            raise ValueError("Invalid affine transformation matrix") from None
+
+    monkeypatch.setattr(cli.cli, "main", interrupted_drawing)
+    with pytest.raises(SystemExit) as exit:
+        cli.main(["deform"])
+    assert exit.value.code == 130
+    assert capsys.readouterr().err.strip() == "ccm: interrupted"
+    # A later run in the same process starts with no interrupt pending.
+    monkeypatch.setattr(cli.cli, "main", lambda **kwargs: 0)
+    with pytest.raises(SystemExit) as exit:
+        cli.main(["deform"])
+    assert exit.value.code == 0
